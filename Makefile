@@ -1,0 +1,64 @@
+# pcn-explorer: every set-up step lives here, so a fresh machine needs nothing but `make demo` or `make test`.
+PYTHON ?= python3.11
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+PORT   ?= 8000
+STAMP  := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+
+.PHONY: setup demo test test-fast lint format typecheck bench clean chromium
+
+$(BIN)/python:
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11" >&2; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	@touch $@
+
+## setup: create .venv and install the project (idempotent)
+setup: $(STAMP)
+
+## demo: serve the dashboard on 127.0.0.1:$(PORT) with the bundled checkpoints
+demo: setup
+	$(BIN)/pcn serve --host 127.0.0.1 --port $(PORT) --checkpoints checkpoints
+
+$(TEST_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/python -m pip install --quiet -e '.[test,sweep]'
+	@touch $@
+
+## chromium: Debian's Chromium for the browser tests (Playwright's own download does not work here)
+chromium:
+	@if command -v chromium >/dev/null 2>&1; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ]; then \
+		echo "installing Debian's chromium for the browser tests"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium fonts-dejavu-core >/dev/null; \
+	else \
+		echo "error: the browser tests need Chromium. Run: sudo apt-get install chromium" >&2; exit 1; \
+	fi
+
+## test: install what the tests need (Chromium included) and run the whole suite
+test: $(TEST_STAMP) chromium
+	$(BIN)/python -m pytest
+
+## test-fast: the suite without browser and slow tests
+test-fast: $(TEST_STAMP)
+	$(BIN)/python -m pytest -m "not e2e and not slow"
+
+## lint: ruff lint and format check, mypy
+lint: $(TEST_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+format: $(TEST_STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+## bench: throughput benchmark against morl-baselines' PCN (prints ratios; not a test)
+bench: $(TEST_STAMP)
+	$(BIN)/python bench/train_throughput.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache

@@ -1,0 +1,185 @@
+"""One configuration dataclass for a PCN training run, and presets per environment.
+
+The presets come from the thesis's hyperparameter grids (appendix B, tables 4, 7 and 9) where a
+grid names a value; the rest (scaling factors, maximum returns, exploration schedules) are chosen
+for the return and horizon ranges of each environment and documented next to the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+NoiseStrategy = Literal["none", "mix", "uniform", "gaussian", "epsilon", "pink"]
+NOISE_STRATEGIES: tuple[str, ...] = ("none", "mix", "uniform", "gaussian", "epsilon", "pink")
+
+
+@dataclass
+class PCNConfig:
+    """Everything that determines a PCN training run (together with the seed)."""
+
+    env_id: str = "ccdst-v0"
+    """Gymnasium id of the training environment (any mo-gymnasium id works)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments passed to `gymnasium.make`."""
+    total_timesteps: int = 20_000
+    """Environment steps to train for (random warm-up episodes included)."""
+    seed: int = 0
+    """Seed of the one numpy Generator, torch and the environments."""
+
+    learning_rate: float = 1e-3
+    """Adam learning rate."""
+    batch_size: int = 256
+    """(episode, timestep) pairs per model update."""
+    hidden_dim: int = 64
+    """Width of the state and command embeddings and the head."""
+    num_er_episodes: int = 20
+    """Random episodes that fill the buffer before training; also the number of top episodes
+    commands are drawn from."""
+    num_step_episodes: int = 10
+    """Episodes collected (in lock-step, one environment each) per training iteration."""
+    num_model_updates: int = 50
+    """Gradient steps per training iteration."""
+    max_buffer_size: int = 100
+    """Episodes kept in the buffer after pruning by dominating score."""
+    gamma: float = 1.0
+    """Discount of the returns-to-go the model is conditioned on."""
+    max_return: list[float] | None = None
+    """Per-objective upper bound of desired returns (None: 100 for every objective)."""
+    scaling_factor: list[float] | None = None
+    """Per-objective multiplier of the desired return, then of the horizon (length reward_dim + 1).
+    None: 0.1 everywhere."""
+    horizon_decrement: float = 2.0
+    """How much shorter than the chosen episode the next command's horizon is."""
+    crowding_threshold: float = 0.2
+    """Episodes whose crowding distance is at most this are penalised when pruning."""
+    tanh_output: bool | None = None
+    """Bound continuous actions with tanh rescaled to the Box bounds. None: on where bounds are finite;
+    False reproduces the thesis's first, unbounded version."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+
+    noise_strategy: str = "gaussian"
+    """Exploration noise: none, mix (convex mix with uniform), uniform (additive), gaussian (additive),
+    epsilon (random action per dimension with probability = ratio) or pink (temporally correlated)."""
+    noise_start: float = 0.1
+    """Noise ratio at step 0, in units of half the action range."""
+    exploration_cutoff: int = 0
+    """Step at which the linear decay reaches the floor (0: constant noise_start)."""
+    min_exploration_ratio: float = 0.0
+    """Floor of the decayed noise ratio."""
+    noise_beta: float = 1.0
+    """Spectral exponent of coloured noise (1 pink, 2 red, 0 white); used by the pink strategy."""
+    random_episodes_noise: str = "uniform"
+    """Actions of the warm-up episodes: uniform (independent uniform actions) or pink (coloured noise
+    across the whole action range), which explores much further in sparse tasks."""
+
+    eval_every: int = 5_000
+    """Environment steps between evaluations of the learned front (0: only at the end)."""
+    eval_max_points: int = 30
+    """Most commands (non-dominated buffer returns) evaluated per evaluation."""
+    num_eval_weights: int = 50
+    """Equally spaced weights for the expected-utility indicator."""
+    ref_point: list[float] | None = None
+    """Hypervolume reference point (None: the environment's documented one)."""
+    torch_threads: int = 1
+    """Torch intra-op threads; one is fastest for these small networks."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PCNConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown config fields: {sorted(unknown)}")
+        return cls(**data)
+
+    def validate(self) -> None:
+        if self.noise_strategy not in NOISE_STRATEGIES:
+            raise ValueError(f"noise_strategy must be one of {NOISE_STRATEGIES}, got {self.noise_strategy!r}")
+        if self.random_episodes_noise not in ("uniform", "pink"):
+            raise ValueError("random_episodes_noise must be 'uniform' or 'pink'")
+        positive = ("batch_size", "hidden_dim", "num_er_episodes", "num_step_episodes", "max_buffer_size")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.num_model_updates < 0 or self.total_timesteps < 0 or self.exploration_cutoff < 0:
+            raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError("gamma must be in [0, 1]")
+        if self.learning_rate <= 0:
+            raise ValueError("learning_rate must be positive")
+
+
+# Presets. Values marked "grid" are from the thesis's appendix B for that environment.
+PRESETS: dict[str, dict[str, Any]] = {
+    "ccdst-v0": {
+        "total_timesteps": 30_000,
+        "learning_rate": 1e-2,  # grid: 0.001, 0.01
+        "num_er_episodes": 20,  # grid: 6, 20
+        "num_step_episodes": 10,  # grid: 10, 100
+        "num_model_updates": 50,  # grid: 50, 100, 200
+        "hidden_dim": 64,  # grid: 64, 256
+        "max_buffer_size": 200,
+        "max_return": [0.0, 6.0],  # treasures are worth at most 6, time is never positive
+        "scaling_factor": [0.2, 0.2, 0.2],  # returns and horizons are at most 6 in magnitude
+        "horizon_decrement": 1.0,  # horizons are 1..6: shortening by 2 skips most of them
+        "noise_strategy": "gaussian",  # the thesis used N(0, 1) * 0.1 added to the action
+        "noise_start": 0.1,
+        "eval_every": 5_000,
+    },
+    "mo-lunar-lander-continuous-deterministic-v0": {
+        "total_timesteps": 200_000,
+        "learning_rate": 1e-3,  # grid: 0.001, 0.004
+        "batch_size": 256,  # grid: 256, 64
+        "hidden_dim": 256,  # grid: 64, 256
+        "max_buffer_size": 600,  # grid: 600, 6000
+        "num_er_episodes": 20,
+        "num_step_episodes": 10,  # grid: 10, 100
+        "num_model_updates": 50,  # grid: 50, 200
+        "max_return": [100.0, 150.0, 0.0, 0.0],
+        "scaling_factor": [0.01, 0.01, 0.01, 0.01, 0.001],
+        "noise_strategy": "gaussian",  # decaying noise is what made the thesis's lander land
+        "noise_start": 0.5,
+        "exploration_cutoff": 150_000,
+        "min_exploration_ratio": 0.05,
+        "eval_every": 20_000,
+        "eval_max_points": 20,
+    },
+    "mo-mountaincarcontinuous-deterministic-v0": {
+        "total_timesteps": 200_000,
+        "learning_rate": 1e-3,  # grid: 0.01, 0.001, 0.004
+        "batch_size": 256,  # grid: 256, 64
+        "hidden_dim": 64,  # grid: 64, 256
+        "max_buffer_size": 600,  # grid: 600, 6000
+        "num_er_episodes": 20,  # grid: 20, 100
+        "num_step_episodes": 10,  # grid: 10, 100
+        "num_model_updates": 50,  # grid: 50, 200
+        "max_return": [0.0, 0.0],
+        "scaling_factor": [0.002, 0.01, 0.002],
+        # Sparse reward: white noise averages out and never climbs the hill; coloured noise keeps
+        # pushing one way long enough to build momentum (Eberhard et al., 2023).
+        "noise_strategy": "pink",
+        "random_episodes_noise": "pink",
+        "noise_start": 0.8,
+        "exploration_cutoff": 150_000,  # grid: 100000, 300000, 1000000
+        "min_exploration_ratio": 0.1,
+        "eval_every": 20_000,
+        "eval_max_points": 20,
+    },
+}
+# The stochastic originals train with the same settings as their deterministic variants.
+PRESETS["mo-lunar-lander-continuous-v3"] = PRESETS["mo-lunar-lander-continuous-deterministic-v0"]
+PRESETS["mo-mountaincarcontinuous-v0"] = PRESETS["mo-mountaincarcontinuous-deterministic-v0"]
+
+
+def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
+    """The preset for `env_id` (defaults where there is none), with `overrides` applied on top."""
+    values: dict[str, Any] = {"env_id": env_id, **PRESETS.get(env_id, {})}
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    config = PCNConfig.from_dict(values)
+    config.validate()
+    return config

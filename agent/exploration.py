@@ -1,0 +1,120 @@
+"""Exploration noise for continuous actions (thesis appendix A).
+
+Every strategy acts per action dimension, is scaled by half the action range (so a ratio of 1 spans
+the whole Box), and clips to the bounds. The ratio decays linearly (appendix A.1):
+``max(start * (1 - step / cutoff), floor)``. All randomness comes from the one seeded
+``numpy.random.Generator`` the trainer owns.
+
+Strategies (appendix A.2 and one addition):
+
+- ``mix``: convex mix with a uniform action, ``(1 - r) * a + r * u``, u uniform in the bounds;
+- ``uniform``: additive uniform, ``a + r * h * U(-1, 1)``;
+- ``gaussian``: additive Gaussian, ``a + r * h * N(0, 1)``;
+- ``epsilon``: each dimension replaced by a uniform value with probability r;
+- ``pink``: additive temporally correlated noise, ``a + r * h * c_t``, where c is a unit-variance
+  coloured (1/f^beta) sequence drawn per episode, so a push lasts long enough to matter in sparse
+  tasks such as the mountain car (Eberhard et al., "Pink noise is all you need", ICLR 2023).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def noise_ratio(step: int, start: float, cutoff: int, floor: float) -> float:
+    """Linearly decayed noise ratio: `start` at step 0, `floor` from step `cutoff` on (constant if 0)."""
+    if cutoff <= 0:
+        return float(start)
+    return float(max(start * (1.0 - step / cutoff), floor))
+
+
+def coloured_noise(beta: float, length: int, dims: int, rng: np.random.Generator) -> np.ndarray:
+    """Unit-variance Gaussian noise with power spectrum 1/f^beta, shape (length, dims).
+
+    Drawn in the frequency domain: complex Gaussian coefficients scaled by f^(-beta/2), then an inverse
+    real FFT. beta = 0 is white noise, 1 pink, 2 red (Brownian).
+    """
+    length = max(int(length), 2)
+    freqs = np.fft.rfftfreq(length)
+    freqs[0] = freqs[1]  # the DC bin gets the lowest frequency's weight instead of infinity
+    scale = freqs ** (-beta / 2.0)
+    real = rng.standard_normal((dims, freqs.size)) * scale
+    imag = rng.standard_normal((dims, freqs.size)) * scale
+    imag[:, 0] = 0.0
+    if length % 2 == 0:
+        imag[:, -1] = 0.0
+    signal = np.fft.irfft(real + 1j * imag, n=length, axis=-1)
+    std = signal.std(axis=-1, keepdims=True)
+    signal = signal / np.where(std > 0, std, 1.0)
+    return signal.T.astype(np.float32)
+
+
+class Exploration:
+    """Perturbs a batch of greedy actions, one row per environment of the lock-step collection."""
+
+    def __init__(
+        self,
+        strategy: str,
+        low: np.ndarray,
+        high: np.ndarray,
+        rng: np.random.Generator,
+        num_envs: int,
+        episode_length: int,
+        beta: float = 1.0,
+        coloured_warmup: bool = False,
+    ) -> None:
+        self.strategy = strategy
+        self.low = np.asarray(low, dtype=np.float32)
+        self.high = np.asarray(high, dtype=np.float32)
+        finite = np.isfinite(self.low) & np.isfinite(self.high)
+        self.half_range = np.where(finite, (self.high - self.low) / 2.0, 1.0).astype(np.float32)
+        self.center = np.where(finite, (self.high + self.low) / 2.0, 0.0).astype(np.float32)
+        self.rng = rng
+        self.episode_length = max(int(episode_length), 2)
+        self.beta = beta
+        self.uses_coloured = strategy == "pink" or coloured_warmup
+        self.dims = self.low.shape[0]
+        self._coloured: list[np.ndarray] = [np.zeros((0, self.dims), np.float32)] * num_envs
+
+    def start_episode(self, env_index: int) -> None:
+        """A new episode in environment `env_index`: draw its coloured sequence where one is used."""
+        if self.uses_coloured:
+            self._coloured[env_index] = coloured_noise(self.beta, self.episode_length, self.dims, self.rng)
+
+    def coloured(self, env_index: int, t: int) -> np.ndarray:
+        sequence = self._coloured[env_index]
+        if sequence.shape[0] == 0:
+            sequence = self._coloured[env_index] = coloured_noise(self.beta, self.episode_length, self.dims, self.rng)
+        return sequence[t % sequence.shape[0]]
+
+    def uniform_actions(self, count: int) -> np.ndarray:
+        return (self.center + self.half_range * self.rng.uniform(-1.0, 1.0, (count, self.dims))).astype(np.float32)
+
+    def perturb(self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:
+        """Noisy, clipped copies of `actions` (rows belong to `env_indices` at their `timesteps`)."""
+        actions = np.asarray(actions, dtype=np.float32)
+        n = actions.shape[0]
+        if self.strategy == "none" or ratio <= 0.0:
+            noisy = actions
+        elif self.strategy == "mix":
+            noisy = (1.0 - ratio) * actions + ratio * self.uniform_actions(n)
+        elif self.strategy == "uniform":
+            noisy = actions + ratio * self.half_range * self.rng.uniform(-1.0, 1.0, actions.shape)
+        elif self.strategy == "gaussian":
+            noisy = actions + ratio * self.half_range * self.rng.standard_normal(actions.shape)
+        elif self.strategy == "epsilon":
+            replace = self.rng.random(actions.shape) < ratio
+            noisy = np.where(replace, self.uniform_actions(n), actions)
+        elif self.strategy == "pink":
+            sequence = np.stack([self.coloured(int(i), int(t)) for i, t in zip(env_indices, timesteps, strict=True)])
+            noisy = actions + ratio * self.half_range * sequence
+        else:
+            raise ValueError(f"unknown exploration strategy {self.strategy!r}")
+        return np.clip(noisy, self.low, self.high).astype(np.float32)
+
+    def random_actions(self, kind: str, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:
+        """Warm-up actions: independent uniform, or coloured noise spanning the whole range."""
+        if kind == "pink":
+            sequence = np.stack([self.coloured(int(i), int(t)) for i, t in zip(env_indices, timesteps, strict=True)])
+            return np.clip(self.center + self.half_range * sequence, self.low, self.high).astype(np.float32)
+        return np.clip(self.uniform_actions(len(env_indices)), self.low, self.high)

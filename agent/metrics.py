@@ -1,0 +1,98 @@
+"""Indicators of a learned front, from well-kept libraries.
+
+Hypervolume, IGD and additive epsilon come from moocore; expected utility, sparsity, cardinality
+and maximum utility loss from morl-baselines' `performance_indicators`, the module the thesis
+reported with; the equally spaced weights from morl-baselines too. All objectives are maximised.
+Nothing is derived by hand except the dictionary that bundles them.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import moocore
+import numpy as np
+from morl_baselines.common import performance_indicators as pi
+from morl_baselines.common.weights import equally_spaced_weights as _equally_spaced_weights
+
+from agent.buffer import non_dominated_mask
+
+
+@lru_cache(maxsize=32)
+def _weights(dim: int, n: int) -> tuple[np.ndarray, ...]:
+    return tuple(np.asarray(w, dtype=np.float64) for w in _equally_spaced_weights(dim, n))
+
+
+def equally_spaced_weights(dim: int, n: int) -> list[np.ndarray]:
+    """morl-baselines' equally spaced weights on the simplex (fixed seed, so every agent gets the same)."""
+    return list(_weights(dim, n))
+
+
+def hypervolume(front: np.ndarray, ref_point: np.ndarray) -> float:
+    """Hypervolume dominated by `front` above `ref_point` (points not above it add nothing)."""
+    front = np.atleast_2d(np.asarray(front, dtype=np.float64))
+    if front.size == 0:
+        return 0.0
+    ref = np.asarray(ref_point, dtype=np.float64)
+    inside = np.all(front > ref, axis=1)
+    if not inside.any():
+        return 0.0
+    return float(moocore.hypervolume(front[inside], ref=ref, maximise=True))
+
+
+def expected_utility(front: np.ndarray, weights: list[np.ndarray]) -> float:
+    return float(pi.expected_utility(list(np.asarray(front, dtype=np.float64)), weights_set=weights))
+
+
+def igd(front: np.ndarray, known_front: np.ndarray) -> float:
+    """Mean distance from each point of the known front to the nearest learned point."""
+    return float(
+        moocore.igd(np.asarray(front, dtype=np.float64), ref=np.asarray(known_front, dtype=np.float64), maximise=True)
+    )
+
+
+def additive_epsilon(front: np.ndarray, known_front: np.ndarray) -> float:
+    """Smallest shift that makes the learned front weakly dominate the known one."""
+    return float(
+        moocore.epsilon_additive(
+            np.asarray(front, dtype=np.float64), ref=np.asarray(known_front, dtype=np.float64), maximise=True
+        )
+    )
+
+
+def pareto_front(points: np.ndarray) -> np.ndarray:
+    """The distinct non-dominated points of a set."""
+    points = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    if points.size == 0:
+        return points
+    return np.unique(points[non_dominated_mask(points)], axis=0)
+
+
+def indicators(
+    achieved_returns: np.ndarray,
+    ref_point: np.ndarray,
+    num_weights: int = 50,
+    known_front: np.ndarray | None = None,
+) -> dict[str, float]:
+    """Every indicator of the front formed by `achieved_returns` (dominated points are dropped)."""
+    points = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
+    front = pareto_front(points)
+    dim = points.shape[1]
+    weights = equally_spaced_weights(dim, num_weights)
+    result: dict[str, float] = {
+        "hypervolume": hypervolume(front, ref_point),
+        "expected_utility": expected_utility(front, weights),
+        "cardinality": float(len(front)),
+        "sparsity": float(pi.sparsity(list(front))) if len(front) > 1 else 0.0,
+    }
+    if known_front is not None:
+        known = np.asarray(known_front, dtype=np.float64)
+        result["igd"] = igd(front, known)
+        result["additive_epsilon"] = additive_epsilon(front, known)
+        result["maximum_utility_loss"] = float(
+            pi.maximum_utility_loss(list(front), list(known), weights_set=np.array(weights))
+        )
+        known_hv = hypervolume(known, ref_point)
+        result["hypervolume_ratio"] = result["hypervolume"] / known_hv if known_hv > 0 else math.nan
+    return result

@@ -1,0 +1,393 @@
+"""The PCN training loop for continuous (and discrete) actions.
+
+Read top to bottom: random episodes fill the buffer; then each iteration updates the model on
+(episode, timestep) pairs from the buffer, chooses one command per environment, and collects one
+episode per environment in lock-step, with a single batched forward pass per step (each environment
+conditioned on its own command). Every `eval_every` steps the greedy policy is rolled out on each
+non-dominated command of the buffer; the achieved returns form the learned front.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import agent.envs as envs
+from agent import checkpoint as ckpt
+from agent.buffer import EpisodeBuffer, crowding_distance
+from agent.callbacks import Callback
+from agent.commands import advance_command, choose_commands
+from agent.config import PCNConfig
+from agent.exploration import Exploration, noise_ratio
+from agent.metrics import hypervolume, indicators, pareto_front
+from agent.model import ModelSpec, PCNModel, Policy
+from agent.objectives import objective_names
+from agent.rollout import episode_return
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    wall_time: float
+    status: str
+    metrics: dict[str, float]
+    front_points: list[dict[str, Any]] = field(default_factory=list)
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, render_mode: str | None = None) -> gym.Env:
+    """A Gymnasium environment by id (the thesis environments are registered by `agent.envs`)."""
+    kwargs = dict(env_kwargs or {})
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
+    return gym.make(env_id, disable_env_checker=True, **kwargs)
+
+
+def finite_bounds(space: gym.spaces.Space) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if isinstance(space, gym.spaces.Box) and np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)):
+        return space.low.astype(np.float32), space.high.astype(np.float32)
+    return None, None
+
+
+class PCNTrainer:
+    """Trains one PCN model; `train()` runs the loop, `save()` writes a checkpoint folder."""
+
+    def __init__(self, config: PCNConfig, callbacks: list[Callback] | None = None, command: str = "") -> None:
+        config.validate()
+        self.config = config
+        self.callbacks = list(callbacks or [])
+        self.command = command
+        self.stop_requested = False
+        torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(config.seed)
+        self.rng = np.random.default_rng(config.seed)
+        # Evaluation seeds come from a child of the one generator, so evaluating more or less often
+        # does not change what training sees.
+        self.eval_rng = self.rng.spawn(1)[0]
+
+        self.num_envs = config.num_step_episodes
+        self.envs = [make_env(config.env_id, config.env_kwargs) for _ in range(self.num_envs)]
+        self.eval_env = make_env(config.env_id, config.env_kwargs)
+        env = self.envs[0]
+        self.reward_dim = int(env.unwrapped.reward_space.shape[0])  # type: ignore[attr-defined]
+        obs_space, action_space = env.observation_space, env.action_space
+        if not isinstance(obs_space, gym.spaces.Box):
+            raise TypeError(f"PCN needs a Box observation space, {config.env_id} has {obs_space}")
+        self.continuous = isinstance(action_space, gym.spaces.Box)
+        if not self.continuous and not isinstance(action_space, gym.spaces.Discrete):
+            raise TypeError(f"unsupported action space {action_space}")
+        self.obs_dim = int(np.prod(obs_space.shape))
+        self.action_dim = int(np.prod(action_space.shape)) if self.continuous else int(action_space.n)  # type: ignore[attr-defined]
+        self.action_low, self.action_high = finite_bounds(action_space)
+        tanh_output = config.tanh_output
+        if tanh_output is None:
+            tanh_output = self.continuous and self.action_low is not None
+        if tanh_output and self.action_low is None:
+            raise ValueError("tanh_output needs finite action bounds")
+
+        d = self.reward_dim
+        self.max_return = np.array(config.max_return or [100.0] * d, dtype=np.float32)
+        scaling = np.array(config.scaling_factor or [0.1] * (d + 1), dtype=np.float32)
+        ref = config.ref_point if config.ref_point is not None else envs.REF_POINTS.get(config.env_id)
+        if ref is None:
+            raise ValueError(f"no documented reference point for {config.env_id}; pass ref_point")
+        self.ref_point = np.asarray(ref, dtype=np.float64)
+        for name, values, size in (
+            ("max_return", self.max_return, d),
+            ("scaling_factor", scaling, d + 1),
+            ("ref_point", self.ref_point, d),
+        ):
+            if values.shape != (size,):
+                raise ValueError(f"{name} needs {size} values for {config.env_id}, got {values.size}")
+        self.known_front = envs.known_front(config.env_id)
+
+        spec = ModelSpec(self.obs_dim, self.action_dim, d, config.hidden_dim, self.continuous, bool(tanh_output))
+        self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
+        # fused Adam is a third faster than the default for these small CPU networks
+        self.optimizer = torch.optim.Adam(
+            self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
+        )
+        self.policy = Policy(self.model, self.max_return, self.action_low, self.action_high)
+        self.buffer = EpisodeBuffer(config.max_buffer_size, config.gamma, config.crowding_threshold)
+
+        episode_length = getattr(env.spec, "max_episode_steps", None) or 1000
+        if self.continuous:
+            low = self.action_low if self.action_low is not None else -np.ones(self.action_dim, np.float32)
+            high = self.action_high if self.action_high is not None else np.ones(self.action_dim, np.float32)
+            self.exploration: Exploration | None = Exploration(
+                config.noise_strategy,
+                low,
+                high,
+                self.rng,
+                self.num_envs,
+                episode_length,
+                config.noise_beta,
+                coloured_warmup=config.random_episodes_noise == "pink",
+            )
+        else:
+            self.exploration = None
+        self.global_step = 0
+        self.episodes_seen = 0
+        self.last_eval: dict[str, float] = {}
+        self.last_points: list[dict[str, Any]] = []
+        self.start_time = time.perf_counter()
+
+    # ------------------------------------------------------------------ collection
+    def _reset(self, env: gym.Env) -> np.ndarray:
+        observation, _ = env.reset(seed=int(self.rng.integers(2**31 - 1)))
+        return np.asarray(observation, dtype=np.float32).ravel()
+
+    def collect(self, count: int, commands: tuple[np.ndarray, np.ndarray] | None) -> list[np.ndarray]:
+        """Run `count` (<= num_envs) episodes in lock-step and add them to the buffer.
+
+        With `commands` None the actions are random (warm-up); otherwise environment i follows
+        command i with exploration noise. Returns each episode's return.
+        """
+        envs_ = self.envs[:count]
+        observations = np.stack([self._reset(env) for env in envs_])
+        obs_log: list[list[np.ndarray]] = [[] for _ in range(count)]
+        act_log: list[list[Any]] = [[] for _ in range(count)]
+        rew_log: list[list[np.ndarray]] = [[] for _ in range(count)]
+        if self.exploration is not None:
+            for i in range(count):
+                self.exploration.start_episode(i)
+        if commands is not None:
+            desired_return, desired_horizon = commands[0].copy(), commands[1].copy()
+        ratio = noise_ratio(
+            self.global_step,
+            self.config.noise_start,
+            self.config.exploration_cutoff,
+            self.config.min_exploration_ratio,
+        )
+        active = np.arange(count)
+        t = 0
+        while active.size:
+            actions = self._actions(
+                observations[active],
+                active,
+                t,
+                commands is not None,
+                desired_return[active] if commands is not None else None,
+                desired_horizon[active] if commands is not None else None,
+                ratio,
+            )
+            still_active = []
+            for row, i in enumerate(active):
+                action = actions[row]
+                next_obs, reward, terminated, truncated, _ = envs_[i].step(action if self.continuous else int(action))
+                reward = np.asarray(reward, dtype=np.float32)
+                obs_log[i].append(observations[i].copy())
+                act_log[i].append(action)
+                rew_log[i].append(reward)
+                if commands is not None:
+                    desired_return[i], desired_horizon[i] = advance_command(
+                        desired_return[i], desired_horizon[i], reward, self.max_return
+                    )
+                if terminated or truncated:
+                    continue
+                observations[i] = np.asarray(next_obs, dtype=np.float32).ravel()
+                still_active.append(i)
+            self.global_step += len(active)
+            active = np.array(still_active, dtype=np.int64)
+            t += 1
+
+        episode_returns = []
+        for i in range(count):
+            actions_array = np.asarray(act_log[i], dtype=np.float32 if self.continuous else np.int64)
+            episode = self.buffer.add(np.stack(obs_log[i]), actions_array, np.stack(rew_log[i]), self.global_step)
+            episode_returns.append(episode.episode_return)
+        self.episodes_seen += count
+        self.buffer.prune()
+        return episode_returns
+
+    def _actions(
+        self,
+        observations: np.ndarray,
+        env_indices: np.ndarray,
+        t: int,
+        conditioned: bool,
+        desired_return: np.ndarray | None,
+        desired_horizon: np.ndarray | None,
+        ratio: float,
+    ) -> np.ndarray:
+        timesteps = np.full(env_indices.size, t)
+        if not conditioned:
+            if self.exploration is not None:
+                return self.exploration.random_actions(self.config.random_episodes_noise, env_indices, timesteps)
+            return self.rng.integers(0, self.action_dim, size=env_indices.size)
+        with torch.inference_mode():
+            out = self.model(
+                torch.from_numpy(observations),
+                torch.from_numpy(desired_return),
+                torch.from_numpy(desired_horizon).reshape(-1, 1),
+            ).numpy()
+        if self.exploration is not None:
+            return self.exploration.perturb(out, ratio, env_indices, timesteps)
+        # Discrete: sample from the softmax, as in the original PCN.
+        logits = out - out.max(axis=1, keepdims=True)
+        probs = np.exp(logits)
+        probs /= probs.sum(axis=1, keepdims=True)
+        u = self.rng.random((probs.shape[0], 1))
+        return np.minimum((probs.cumsum(axis=1) < u).sum(axis=1), self.action_dim - 1)
+
+    # ------------------------------------------------------------------ learning
+    def update(self) -> float:
+        """One gradient step on a batch of (episode, timestep) pairs; returns the loss."""
+        batch = self.buffer.sample(self.config.batch_size, self.rng)
+        prediction = self.model(
+            torch.from_numpy(batch.observations),
+            torch.from_numpy(batch.desired_returns),
+            torch.from_numpy(batch.desired_horizons).reshape(-1, 1),
+        )
+        if self.continuous:
+            loss = F.mse_loss(prediction, torch.from_numpy(batch.actions).reshape(prediction.shape))
+        else:
+            loss = F.cross_entropy(prediction, torch.from_numpy(batch.actions).long())
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluation_commands(self) -> list[tuple[np.ndarray, float]]:
+        """The non-dominated returns of the buffer (with their horizons) as commands; the most spread
+        out `eval_max_points` of them when there are more."""
+        episodes = self.buffer.non_dominated()
+        if len(episodes) > self.config.eval_max_points:
+            spread = crowding_distance(np.stack([e.episode_return for e in episodes]))
+            order = np.argsort(-spread, kind="stable")[: self.config.eval_max_points]
+            episodes = [episodes[i] for i in sorted(order)]
+        return [(e.episode_return.astype(np.float32), float(e.length)) for e in episodes]
+
+    def evaluate(self) -> tuple[dict[str, float], list[dict[str, Any]]]:
+        """Greedy rollouts of every evaluation command; the indicators of the achieved front."""
+        points = []
+        for desired_return, desired_horizon in self.evaluation_commands():
+            achieved, length = episode_return(
+                self.policy,
+                self.eval_env,
+                desired_return,
+                desired_horizon,
+                seed=int(self.eval_rng.integers(2**31 - 1)),
+            )
+            points.append(
+                {
+                    "desired_return": [float(x) for x in desired_return],
+                    "desired_horizon": desired_horizon,
+                    "achieved_returns": [[float(x) for x in achieved]],
+                    "achieved_return": [float(x) for x in achieved],
+                    "length": float(length),
+                }
+            )
+        achieved_returns = np.array([p["achieved_return"] for p in points]).reshape(-1, self.reward_dim)
+        metrics = indicators(achieved_returns, self.ref_point, self.config.num_eval_weights, self.known_front)
+        self.last_eval, self.last_points = metrics, points
+        return metrics, points
+
+    # ------------------------------------------------------------------ the loop
+    def train(self) -> TrainResult:
+        config = self.config
+        status = "failed"
+        for callback in self.callbacks:
+            callback.on_train_start(self)
+        self.start_time = time.perf_counter()
+        try:
+            for start in range(0, config.num_er_episodes, self.num_envs):
+                self.collect(min(self.num_envs, config.num_er_episodes - start), commands=None)
+            next_eval = config.eval_every if config.eval_every > 0 else math.inf
+            while self.global_step < config.total_timesteps and not self.stop_requested:
+                iteration_start = time.perf_counter()
+                steps_before = self.global_step
+                losses = [self.update() for _ in range(config.num_model_updates)]
+                commands = choose_commands(
+                    self.buffer,
+                    self.num_envs,
+                    config.num_er_episodes,
+                    self.rng,
+                    self.max_return,
+                    config.horizon_decrement,
+                )
+                returns = self.collect(self.num_envs, commands)
+                elapsed = time.perf_counter() - iteration_start
+                metrics = self._iteration_metrics(losses, commands, returns, steps_before, elapsed)
+                for callback in self.callbacks:
+                    callback.on_iteration(self, self.global_step, metrics)
+                if self.global_step >= next_eval:
+                    self._evaluate_and_report()
+                    next_eval += config.eval_every
+            status = "stopped" if self.stop_requested else "finished"
+            self._evaluate_and_report()
+        finally:
+            wall = time.perf_counter() - self.start_time
+            for callback in self.callbacks:
+                callback.on_train_end(self, status)
+        return TrainResult(self.global_step, wall, status, self.last_eval, self.last_points)
+
+    def _evaluate_and_report(self) -> None:
+        metrics, points = self.evaluate()
+        logger.info("step %d: %s", self.global_step, {k: round(v, 3) for k, v in metrics.items()})
+        for callback in self.callbacks:
+            callback.on_evaluation(self, self.global_step, metrics, points)
+
+    def _iteration_metrics(
+        self,
+        losses: list[float],
+        commands: tuple[np.ndarray, np.ndarray],
+        returns: list[np.ndarray],
+        steps_before: int,
+        elapsed: float,
+    ) -> dict[str, float]:
+        nd_returns = pareto_front(self.buffer.returns())
+        metrics = {
+            "loss": float(np.mean(losses)) if losses else math.nan,
+            "steps_per_second": (self.global_step - steps_before) / max(elapsed, 1e-9),
+            "noise_ratio": noise_ratio(
+                self.global_step,
+                self.config.noise_start,
+                self.config.exploration_cutoff,
+                self.config.min_exploration_ratio,
+            ),
+            "episodes": float(self.episodes_seen),
+            "buffer_hypervolume": hypervolume(nd_returns, self.ref_point),
+            "buffer_front_size": float(len(nd_returns)),
+            "desired_horizon": float(np.mean(commands[1])),
+        }
+        mean_return = np.mean(returns, axis=0)
+        for k in range(self.reward_dim):
+            metrics[f"return_{k}"] = float(mean_return[k])
+        return metrics
+
+    # ------------------------------------------------------------------ saving
+    def save(self, path: str | Path, wall_time: float | None = None) -> Path:
+        """Write a checkpoint folder with the last evaluation's front (evaluating first if none)."""
+        if not self.last_points:
+            self.evaluate()
+        env = self.envs[0]
+        meta = {
+            "env": {"id": self.config.env_id, "kwargs": self.config.env_kwargs},
+            "spaces": ckpt.describe_spaces(env, objective_names(self.config.env_id, self.reward_dim)),
+            "scaling_factor": [float(x) for x in self.model.scaling_factor.tolist()],
+            "max_return": [float(x) for x in self.max_return],
+            "ref_point": [float(x) for x in self.ref_point],
+            "config": self.config.to_dict(),
+            "steps": int(self.global_step),
+            "seed": int(self.config.seed),
+            "wall_time": float(wall_time if wall_time is not None else time.perf_counter() - self.start_time),
+            "command": self.command,
+            "metrics": {k: (float(v) if math.isfinite(v) else None) for k, v in self.last_eval.items()},
+        }
+        return ckpt.save_checkpoint(path, self.model, meta, self.last_points)
+
+    def close(self) -> None:
+        for env in [*self.envs, self.eval_env]:
+            env.close()

@@ -1,0 +1,1 @@
+"""pcn-explorer's explorer server: FastAPI app serving checkpoints, rollouts and training runs."""

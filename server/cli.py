@@ -1,0 +1,36 @@
+"""`pcn serve`: the explorer server's subcommand, registered through the pcn.commands entry point."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from agent.store import DEFAULT_STORE
+
+
+def register_serve(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="serve the dashboard and API for a folder of checkpoints",
+        description="Start the explorer server: REST API, rollout websocket and the dashboard.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (non-loopback needs --token)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--checkpoints", type=Path, default=Path("checkpoints"), help="folder of checkpoint folders")
+    p.add_argument("--store", type=Path, default=DEFAULT_STORE, help="run store to read runs from")
+    p.add_argument("--token", help="bearer token required on mutating endpoints and the websocket")
+    p.set_defaults(handler=run_serve)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    settings = Settings(host=args.host, port=args.port, checkpoints_dir=args.checkpoints,
+                        store_path=args.store, token=args.token)
+    settings.check_binding()
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    return 0
