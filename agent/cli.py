@@ -312,8 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     for entry in sorted(entry_points(group="pcn.commands"), key=lambda e: e.name):
         try:
             register = entry.load()
-        except ImportError as exc:  # an optional part that is not installed must not break the rest
-            logger.debug("pcn %s unavailable: %s", entry.name, exc)
+        except (ImportError, AttributeError) as exc:  # a missing optional part must not break the rest
+            logger.warning("pcn %s is unavailable: %s", entry.name, exc)
             continue
         register(sub)
     return parser

@@ -8,8 +8,10 @@ Nothing is derived by hand except the dictionary that bundles them.
 
 from __future__ import annotations
 
+import json
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import moocore
 import numpy as np
@@ -19,9 +21,22 @@ from morl_baselines.common.weights import equally_spaced_weights as _equally_spa
 from agent.buffer import non_dominated_mask
 
 
+# morl-baselines computes its weights with pymoo's Riesz-energy method: 3.6 s for 4 objectives, paid
+# by every process that evaluates. The common (dim, n) pairs are shipped precomputed; a test checks
+# that they equal what morl-baselines computes.
+SHIPPED_WEIGHTS = Path(__file__).parent / "data" / "equally_spaced_weights.json"
+
+
+@lru_cache(maxsize=1)
+def _shipped() -> dict[str, list[list[float]]]:
+    return json.loads(SHIPPED_WEIGHTS.read_text())["weights"]
+
+
 @lru_cache(maxsize=32)
 def _weights(dim: int, n: int) -> tuple[np.ndarray, ...]:
-    return tuple(np.asarray(w, dtype=np.float64) for w in _equally_spaced_weights(dim, n))
+    table = _shipped().get(f"{dim},{n}")
+    vectors = table if table is not None else _equally_spaced_weights(dim, n)
+    return tuple(np.asarray(w, dtype=np.float64) for w in vectors)
 
 
 def equally_spaced_weights(dim: int, n: int) -> list[np.ndarray]:

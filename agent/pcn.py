@@ -161,44 +161,39 @@ class PCNTrainer:
         if self.exploration is not None:
             for i in range(count):
                 self.exploration.start_episode(i)
+        conditioned = commands is not None
         if commands is not None:
             desired_return, desired_horizon = commands[0].copy(), commands[1].copy()
+        else:  # unused by random actions, but keeps one code path
+            desired_return = np.zeros((count, self.reward_dim), np.float32)
+            desired_horizon = np.ones(count, np.float32)
+        config = self.config
         ratio = noise_ratio(
-            self.global_step,
-            self.config.noise_start,
-            self.config.exploration_cutoff,
-            self.config.min_exploration_ratio,
+            self.global_step, config.noise_start, config.exploration_cutoff, config.min_exploration_ratio
         )
+        rewards = np.zeros((count, self.reward_dim), np.float32)
         active = np.arange(count)
         t = 0
         while active.size:
             actions = self._actions(
-                observations[active],
-                active,
-                t,
-                commands is not None,
-                desired_return[active] if commands is not None else None,
-                desired_horizon[active] if commands is not None else None,
-                ratio,
+                observations[active], active, t, conditioned, desired_return[active], desired_horizon[active], ratio
             )
-            still_active = []
+            done = np.zeros(active.size, dtype=bool)
             for row, i in enumerate(active):
                 action = actions[row]
                 next_obs, reward, terminated, truncated, _ = envs_[i].step(action if self.continuous else int(action))
-                reward = np.asarray(reward, dtype=np.float32)
+                rewards[i] = reward
                 obs_log[i].append(observations[i].copy())
                 act_log[i].append(action)
-                rew_log[i].append(reward)
-                if commands is not None:
-                    desired_return[i], desired_horizon[i] = advance_command(
-                        desired_return[i], desired_horizon[i], reward, self.max_return
-                    )
-                if terminated or truncated:
-                    continue
+                rew_log[i].append(rewards[i].copy())
+                done[row] = terminated or truncated
                 observations[i] = np.asarray(next_obs, dtype=np.float32).ravel()
-                still_active.append(i)
-            self.global_step += len(active)
-            active = np.array(still_active, dtype=np.int64)
+            if conditioned:
+                desired_return[active], desired_horizon[active] = advance_command(
+                    desired_return[active], desired_horizon[active], rewards[active], self.max_return
+                )
+            self.global_step += active.size
+            active = active[~done]
             t += 1
 
         episode_returns = []

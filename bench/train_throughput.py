@@ -1,0 +1,140 @@
+"""Training throughput: this PCN against morl-baselines' PCN and random stepping, side by side.
+
+Runs, one after the other in one process, on the deterministic continuous lunar lander with the same
+hyperparameters (batch 256, hidden 64, 20 warm-up episodes, 10 episodes and 50 updates per
+iteration, buffer 100, one torch thread) and the same step budget:
+
+1. random-action stepping of the environment (the ceiling for any learner);
+2. this PCN (`agent.pcn.PCNTrainer`; one evaluation at the end, included in the time);
+3. morl-baselines' PCN as shipped (continuous, log=False): it evaluates up to 100 episodes and
+   `torch.save`s the whole module every total/1000 steps, which it cannot be told not to do;
+4. morl-baselines' PCN with that periodic evaluation and saving patched out, so the training loops
+   themselves are compared.
+
+Each is repeated `--repeats` times; medians and ratios are printed. Usage:
+
+    .venv/bin/python bench/train_throughput.py --steps 30000 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ENV_ID = "mo-lunar-lander-continuous-deterministic-v0"
+HYPER = {"batch_size": 256, "hidden_dim": 64, "num_er_episodes": 20, "num_step_episodes": 10,
+         "num_model_updates": 50, "max_buffer_size": 100, "learning_rate": 1e-3}
+MAX_RETURN = [100.0, 150.0, 0.0, 0.0]
+SCALING = [0.01, 0.01, 0.01, 0.01, 0.001]
+REF_POINT = [-101.0, -1001.0, -101.0, -101.0]
+
+
+def random_stepping(steps: int, seed: int) -> float:
+    import agent  # noqa: F401
+    from agent.pcn import make_env
+
+    env = make_env(ENV_ID)
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def this_pcn(steps: int, seed: int) -> float:
+    from agent.config import preset_config
+    from agent.pcn import PCNTrainer
+
+    config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0, max_return=MAX_RETURN,
+                           scaling_factor=SCALING, noise_strategy="gaussian", noise_start=0.1, exploration_cutoff=0,
+                           torch_threads=1, **HYPER)
+    trainer = PCNTrainer(config)
+    start = time.perf_counter()
+    result = trainer.train()
+    elapsed = time.perf_counter() - start
+    trainer.close()
+    return result.steps / elapsed
+
+
+def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
+    import mo_gymnasium as mo_gym
+    from morl_baselines.multi_policy.pcn.pcn import PCN
+
+    import agent  # noqa: F401  (registers the environment)
+
+    env, eval_env = mo_gym.make(ENV_ID), mo_gym.make(ENV_ID)
+    np.random.seed(seed)  # its continuous noise comes from the global generator
+    torch.manual_seed(seed)
+    agent_ = PCN(env, scaling_factor=np.array(SCALING), learning_rate=HYPER["learning_rate"],
+                 batch_size=HYPER["batch_size"], hidden_dim=HYPER["hidden_dim"], noise=0.1, log=False, seed=seed,
+                 device="cpu")
+    if training_only:
+        agent_.evaluate = lambda *a, **k: ([], None, None)  # type: ignore[method-assign]
+        agent_.save = lambda *a, **k: None  # type: ignore[method-assign]
+    # It prints a line per iteration and writes ./weights/ into the working directory: contain both.
+    with tempfile.TemporaryDirectory() as workdir, contextlib.redirect_stdout(io.StringIO()):
+        cwd = os.getcwd()
+        os.chdir(workdir)
+        try:
+            start = time.perf_counter()
+            agent_.train(total_timesteps=steps, eval_env=eval_env, ref_point=np.array(REF_POINT),
+                         num_er_episodes=HYPER["num_er_episodes"], num_step_episodes=HYPER["num_step_episodes"],
+                         num_model_updates=HYPER["num_model_updates"], max_return=np.array(MAX_RETURN),
+                         max_buffer_size=HYPER["max_buffer_size"])
+            elapsed = time.perf_counter() - start
+        finally:
+            os.chdir(cwd)
+    return agent_.global_step / elapsed
+
+
+def measure(name: str, run: Callable[[int, int], float], steps: int, repeats: int) -> float:
+    rates = [run(steps, seed) for seed in range(repeats)]
+    median = statistics.median(rates)
+    print(f"{name:<42} median {median:9.0f} steps/s   runs: " + ", ".join(f"{r:.0f}" for r in rates), flush=True)
+    return median
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=30_000, help="environment steps per run")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per contender (seeds 0..repeats-1)")
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, torch threads 1", flush=True)
+    random_rate = measure("random-action stepping", random_stepping, args.steps, args.repeats)
+    ours = measure("pcn-explorer PCN", this_pcn, args.steps, args.repeats)
+    theirs = measure("morl-baselines PCN (as shipped, log=False)",
+                     lambda s, seed: morl_baselines_pcn(s, seed, training_only=False), args.steps, args.repeats)
+    theirs_train = measure("morl-baselines PCN (eval/save patched out)",
+                           lambda s, seed: morl_baselines_pcn(s, seed, training_only=True), args.steps, args.repeats)
+    ratios = {
+        "ours_vs_morl_baselines": ours / theirs,
+        "ours_vs_morl_baselines_training_only": ours / theirs_train,
+        "ours_vs_random_stepping": ours / random_rate,
+    }
+    print(f"ratio pcn-explorer / morl-baselines (as shipped):      {ratios['ours_vs_morl_baselines']:.1f}x")
+    print(f"ratio pcn-explorer / morl-baselines (training only):   {ratios['ours_vs_morl_baselines_training_only']:.1f}x")
+    print(f"ratio pcn-explorer / random stepping:                  {ratios['ours_vs_random_stepping']:.2f}")
+    if args.json:
+        figures = {"steps": args.steps, "repeats": args.repeats, "random": random_rate, "ours": ours,
+                   "morl_baselines": theirs, "morl_baselines_training_only": theirs_train, **ratios}
+        args.json.write_text(json.dumps(figures, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,60 @@
+"""The `pcn` command as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agent.cli import evaluate_checkpoint
+from agent.store import RunStore
+
+
+def pcn(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "agent.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_the_subcommands() -> None:
+    proc = pcn("--help")
+    assert proc.returncode == 0
+    for command in ("train", "eval", "serve"):
+        assert command in proc.stdout
+    train_help = pcn("train", "--help").stdout
+    for flag in ("--learning-rate", "--batch-size", "--hidden-dim", "--num-er-episodes", "--num-step-episodes",
+                 "--num-model-updates", "--max-buffer-size", "--noise-strategy", "--exploration-cutoff"):
+        assert flag in train_help
+
+
+def test_train_writes_checkpoint_and_run_then_eval_json_matches(tmp_path: Path) -> None:
+    out, store_path = tmp_path / "ck", tmp_path / "store.sqlite"
+    proc = pcn("train", "--env", "ccdst-v0", "--steps", "400", "--seed", "1", "--out", str(out),
+               "--store", str(store_path), "--run-id", "r1", "--no-progress", "--learning-rate", "0.005")
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "model.safetensors").is_file()
+    run = RunStore(store_path).get_run("r1")
+    assert run is not None and run.status == "finished" and run.checkpoint == str(out.resolve())
+    assert run.config["learning_rate"] == 0.005 and run.config["total_timesteps"] == 400
+    names = {row.name for row in RunStore(store_path).metrics("r1")}
+    assert {"train/loss", "train/steps_per_second", "eval/hypervolume", "eval/igd"} <= names
+
+    proc = pcn("eval", str(out), "--json", "--episodes", "2")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert set(result) >= {"points", "metrics"}
+    assert set(result["points"][0]) == {"desired_return", "desired_horizon", "achieved_return"}
+    # the deterministic env gives the same returns as the in-process evaluator
+    again = evaluate_checkpoint(out, episodes=2, seed=0)
+    assert again["points"] == result["points"]
+    saved = json.loads((out / "checkpoint.json").read_text())["metrics"]["hypervolume"]
+    np.testing.assert_allclose(result["metrics"]["hypervolume"], saved, rtol=1e-9)
+
+
+def test_bad_flags_are_one_line_errors(tmp_path: Path) -> None:
+    proc = pcn("train", "--env", "ccdst-v0", "--out", str(tmp_path / "x"), "--no-store", "--batch-size", "0")
+    assert proc.returncode == 2 and "batch_size must be positive" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = pcn("eval", str(tmp_path / "nothing"))
+    assert proc.returncode == 2 and "not a checkpoint folder" in proc.stderr
