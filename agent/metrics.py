@@ -20,7 +20,6 @@ from morl_baselines.common.weights import equally_spaced_weights as _equally_spa
 
 from agent.buffer import non_dominated_mask
 
-
 # morl-baselines computes its weights with pymoo's Riesz-energy method: 3.6 s for 4 objectives, paid
 # by every process that evaluates. The common (dim, n) pairs are shipped precomputed; a test checks
 # that they equal what morl-baselines computes.

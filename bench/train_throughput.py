@@ -128,7 +128,8 @@ def main() -> None:
         "ours_vs_random_stepping": ours / random_rate,
     }
     print(f"ratio pcn-explorer / morl-baselines (as shipped):      {ratios['ours_vs_morl_baselines']:.1f}x")
-    print(f"ratio pcn-explorer / morl-baselines (training only):   {ratios['ours_vs_morl_baselines_training_only']:.1f}x")
+    training_only = ratios["ours_vs_morl_baselines_training_only"]
+    print(f"ratio pcn-explorer / morl-baselines (training only):   {training_only:.1f}x")
     print(f"ratio pcn-explorer / random stepping:                  {ratios['ours_vs_random_stepping']:.2f}")
     if args.json:
         figures = {"steps": args.steps, "repeats": args.repeats, "random": random_rate, "ours": ours,
