@@ -3,6 +3,7 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 PORT   ?= 8000
+STORE  ?= runs/store.sqlite
 STAMP  := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
@@ -22,7 +23,7 @@ setup: $(STAMP)
 
 ## demo: serve the dashboard on 127.0.0.1:$(PORT) with the bundled checkpoints
 demo: setup
-	$(BIN)/pcn serve --host 127.0.0.1 --port $(PORT) --checkpoints checkpoints
+	$(BIN)/pcn serve --host 127.0.0.1 --port $(PORT) --checkpoints checkpoints --store $(STORE)
 
 $(TEST_STAMP): $(STAMP) pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test,sweep]'

@@ -1,0 +1,355 @@
+"""`pcn compare`: this PCN against morl-baselines' PCN, CAPQL and PGMORL with one evaluator.
+
+Every algorithm trains for the same number of environment steps on the same environment and seed,
+then is evaluated the same way: each of its policies (a command for the PCNs, a weight vector for
+CAPQL, an archive member for PGMORL) runs one undiscounted episode with deterministic actions
+through `agent.rollout.rollout`, the achieved returns form the front, and `agent.metrics.indicators`
+scores it with the environment's reference point and the same equally spaced weights.
+
+Each result is one JSON file, `<out>/<env>/<algorithm>-seed<k>.json`, holding the front, the
+indicators, the learning curve where there is one, wall time, steps per second, hyperparameters and
+the exact command. Files already present are skipped, so a grid can be completed over several
+invocations; nothing outlives the command that started it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import logging
+import math
+import os
+import shlex
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import agent.envs as envs
+from agent.config import preset_config
+from agent.metrics import indicators
+from agent.rollout import episode_return
+
+logger = logging.getLogger(__name__)
+
+ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl")
+ENVIRONMENTS = (
+    "ccdst-v0",
+    "mo-lunar-lander-continuous-deterministic-v0",
+    "mo-mountaincarcontinuous-deterministic-v0",
+)
+RESULT_FORMAT_VERSION = 1
+NUM_EVAL_WEIGHTS = 50  # expected utility, and CAPQL's evaluation weights
+CURVE_POINTS = 10  # evaluations along training, where the algorithm can be paused
+
+
+@dataclass
+class Result:
+    points: list[dict[str, Any]]
+    steps: int
+    train_seconds: float
+    hyperparameters: dict[str, Any]
+    curve: list[dict[str, float]] = field(default_factory=list)
+
+
+class FixedPolicy:
+    """Adapts a weight- or member-conditioned policy to the rollout generator's interface.
+
+    The generator counts a command down; these policies ignore it and act on the observation alone.
+    """
+
+    continuous = True
+
+    def __init__(self, act: Callable[[np.ndarray], np.ndarray], reward_dim: int, low: np.ndarray,
+                 high: np.ndarray) -> None:
+        self._act = act
+        self.reward_dim = reward_dim
+        self.max_return = np.full(reward_dim, np.inf, dtype=np.float32)
+        self.low, self.high = low, high
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            action = np.asarray(self._act(observation[0]), dtype=np.float32).reshape(1, -1)
+        return np.clip(action, self.low, self.high)
+
+
+class MorlPCNPolicy:
+    """morl-baselines' PCN model acting greedily (its eval mode) on a command that counts down."""
+
+    continuous = True
+
+    def __init__(self, morl_agent: Any, max_return: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+        self.model = morl_agent.model
+        self.reward_dim = int(morl_agent.reward_dim)
+        self.max_return = np.asarray(max_return, dtype=np.float32)
+        self.low, self.high = low, high
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = self.model(torch.as_tensor(observation, dtype=torch.float32),
+                             torch.as_tensor(desired_return, dtype=torch.float32),
+                             torch.as_tensor(desired_horizon, dtype=torch.float32).reshape(-1, 1))
+        # Its environment clips the action itself; clip here so the fuel terms see what was applied.
+        return np.clip(out.numpy(), self.low, self.high)
+
+
+def evaluate_commands(policy: Any, env: Any, commands: list[tuple[np.ndarray, float]]) -> list[dict[str, Any]]:
+    """One deterministic rollout per command; the points of a front file."""
+    points = []
+    for desired_return, desired_horizon in commands:
+        achieved, length = episode_return(policy, env, desired_return, desired_horizon, seed=0)
+        points.append({"desired_return": [float(x) for x in desired_return], "desired_horizon": float(desired_horizon),
+                       "achieved_return": [float(x) for x in achieved], "length": length})
+    return points
+
+
+def evaluate_fixed(policies: list[tuple[dict[str, Any], FixedPolicy]], env: Any) -> list[dict[str, Any]]:
+    points = []
+    for label, policy in policies:
+        achieved, length = episode_return(policy, env, np.zeros(policy.reward_dim), 1, seed=0)
+        points.append({**label, "achieved_return": [float(x) for x in achieved], "length": length})
+    return points
+
+
+def _bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
+    return env.action_space.low.astype(np.float32), env.action_space.high.astype(np.float32)
+
+
+def _curve_entry(step: int, points: list[dict[str, Any]], env_id: str) -> dict[str, float]:
+    achieved = np.array([p["achieved_return"] for p in points], dtype=np.float64)
+    metrics = indicators(achieved, envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS, envs.known_front(env_id))
+    return {"step": float(step), "hypervolume": metrics["hypervolume"], "expected_utility": metrics["expected_utility"]}
+
+
+@contextlib.contextmanager
+def _contained() -> Iterator[None]:
+    """morl-baselines prints per iteration and writes ./weights/: run it in a scratch directory."""
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="pcn-compare-") as scratch, contextlib.redirect_stdout(io.StringIO()):
+        os.chdir(scratch)
+        try:
+            yield
+        finally:
+            os.chdir(cwd)
+
+
+# --------------------------------------------------------------------------- the four algorithms
+def run_pcn(env_id: str, seed: int, steps: int) -> Result:
+    from agent.callbacks import Callback
+    from agent.pcn import PCNTrainer
+
+    config = preset_config(env_id, total_timesteps=steps, seed=seed, eval_every=max(steps // CURVE_POINTS, 1))
+    curve: list[dict[str, float]] = []
+
+    class CurveCallback(Callback):
+        def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list) -> None:
+            curve.append({"step": float(step), "hypervolume": metrics["hypervolume"],
+                          "expected_utility": metrics["expected_utility"]})
+
+    trainer = PCNTrainer(config, [CurveCallback()])
+    start = time.perf_counter()
+    result = trainer.train()
+    elapsed = time.perf_counter() - start
+    points = evaluate_commands(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
+    trainer.close()
+    return Result(points, result.steps, elapsed, config.to_dict(), curve)
+
+
+def run_morl_pcn(env_id: str, seed: int, steps: int) -> Result:
+    import mo_gymnasium as mo_gym
+    from morl_baselines.multi_policy.pcn.pcn import PCN
+
+    from agent.buffer import non_dominated_mask
+
+    preset = preset_config(env_id)  # the same scaling, max return and sizes as this PCN's preset
+    hyper = {"learning_rate": preset.learning_rate, "batch_size": preset.batch_size, "hidden_dim": preset.hidden_dim,
+             "noise": 0.1, "num_er_episodes": preset.num_er_episodes, "num_step_episodes": preset.num_step_episodes,
+             "num_model_updates": preset.num_model_updates, "max_buffer_size": preset.max_buffer_size,
+             "scaling_factor": preset.scaling_factor, "max_return": preset.max_return}
+    env, eval_env = mo_gym.make(env_id), mo_gym.make(env_id)
+    np.random.seed(seed)  # its continuous noise comes from numpy's global generator
+    torch.manual_seed(seed)
+    morl = PCN(env, scaling_factor=np.array(hyper["scaling_factor"]), learning_rate=hyper["learning_rate"],
+               batch_size=hyper["batch_size"], hidden_dim=hyper["hidden_dim"], noise=hyper["noise"], log=False,
+               seed=seed, device="cpu")
+    start = time.perf_counter()
+    with _contained():
+        morl.train(total_timesteps=steps, eval_env=eval_env, ref_point=envs.REF_POINTS[env_id],
+                   num_er_episodes=hyper["num_er_episodes"], num_step_episodes=hyper["num_step_episodes"],
+                   num_model_updates=hyper["num_model_updates"], max_return=np.array(hyper["max_return"]),
+                   max_buffer_size=hyper["max_buffer_size"])
+    elapsed = time.perf_counter() - start
+    # Its commands, chosen by our rule: the distinct non-dominated returns of its buffer.
+    returns = np.array([e[2][0].reward for e in morl.experience_replay], dtype=np.float64)
+    lengths = [len(e[2]) for e in morl.experience_replay]
+    seen: set[bytes] = set()
+    commands = []
+    for i in np.flatnonzero(non_dominated_mask(returns)):
+        key = np.round(returns[i], 6).tobytes()
+        if key not in seen:
+            seen.add(key)
+            commands.append((returns[i].astype(np.float32), float(lengths[i])))
+    commands = commands[: preset.eval_max_points]
+    low, high = _bounds(eval_env)
+    policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
+    return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper)
+
+
+CAPQL_HYPER = {"learning_rate": 3e-4, "batch_size": 128, "net_arch": [256, 256], "buffer_size": 1_000_000,
+               "learning_starts": 1000, "gamma": 0.99}
+
+
+def run_capql(env_id: str, seed: int, steps: int) -> Result:
+    import mo_gymnasium as mo_gym
+    from morl_baselines.multi_policy.capql.capql import CAPQL
+
+    from agent.metrics import equally_spaced_weights
+
+    env, eval_env = mo_gym.make(env_id), mo_gym.make(env_id)
+    torch.manual_seed(seed)
+    capql = CAPQL(env, log=False, seed=seed, device="cpu", **CAPQL_HYPER)
+    low, high = _bounds(eval_env)
+    weights = equally_spaced_weights(capql.reward_dim, NUM_EVAL_WEIGHTS)
+
+    def front() -> list[dict[str, Any]]:
+        policies = [({"weight": [float(x) for x in w]},
+                     FixedPolicy(lambda obs, w=w: capql.eval(obs, w), capql.reward_dim, low, high)) for w in weights]
+        return evaluate_fixed(policies, eval_env)
+
+    curve, elapsed = [], 0.0
+    chunk = max(steps // CURVE_POINTS, 1)
+    with _contained():
+        while capql.global_step < steps:  # train() resumes where it stopped: chunks leave time to evaluate
+            start = time.perf_counter()
+            capql.train(total_timesteps=min(chunk, steps - capql.global_step), eval_env=eval_env,
+                        ref_point=envs.REF_POINTS[env_id])
+            elapsed += time.perf_counter() - start
+            curve.append(_curve_entry(capql.global_step, front(), env_id))
+    return Result(front(), int(capql.global_step), elapsed, dict(CAPQL_HYPER), curve)
+
+
+def pgmorl_hyper(steps: int) -> dict[str, Any]:
+    """PGMORL spends steps_per_iteration * num_envs * pop_size steps per iteration and always runs its
+    warm-up and one evolutionary phase; these sizes make that fit the budget."""
+    per_iteration = 256 * 4 * 6
+    iterations = max(steps // per_iteration, 2)
+    return {"num_envs": 4, "pop_size": 6, "steps_per_iteration": 256, "warmup_iterations": iterations // 2,
+            "evolutionary_iterations": max(iterations - iterations // 2, 1), "learning_rate": 3e-4, "gamma": 0.995,
+            "net_arch": [64, 64]}
+
+
+def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
+    import mo_gymnasium as mo_gym
+    from morl_baselines.multi_policy.pgmorl.pgmorl import PGMORL
+
+    eval_env = mo_gym.make(env_id)
+    reward_dim = int(eval_env.unwrapped.reward_space.shape[0])
+    if reward_dim != 2:
+        raise ValueError(f"morl-baselines' PGMORL supports two objectives; {env_id} has {reward_dim}")
+    hyper = pgmorl_hyper(steps)
+    torch.manual_seed(seed)
+    origin = np.asarray(envs.REF_POINTS[env_id], dtype=np.float64)
+    with _contained():
+        pgmorl = PGMORL(env_id=env_id, origin=origin, log=False, seed=seed, device="cpu", **hyper)
+        start = time.perf_counter()
+        pgmorl.train(total_timesteps=steps, eval_env=eval_env, ref_point=origin)
+        elapsed = time.perf_counter() - start
+    low, high = _bounds(eval_env)
+    policies = []
+    for k, member in enumerate(pgmorl.archive.individuals):
+        def act(obs: np.ndarray, member: Any = member) -> np.ndarray:
+            return member.networks.actor_mean(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+
+        label = {"member": k, "weight": [float(x) for x in np.asarray(member.weights)]}
+        policies.append((label, FixedPolicy(act, reward_dim, low, high)))
+    return Result(evaluate_fixed(policies, eval_env), int(pgmorl.global_step), elapsed, hyper)
+
+
+RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
+    "pcn": run_pcn, "morl-pcn": run_morl_pcn, "capql": run_capql, "pgmorl": run_pgmorl,
+}
+
+
+# --------------------------------------------------------------------------- files
+def result_path(out: Path, algorithm: str, env_id: str, seed: int) -> Path:
+    return out / env_id / f"{algorithm}-seed{seed}.json"
+
+
+def supported(algorithm: str, env_id: str) -> bool:
+    return not (algorithm == "pgmorl" and env_id.startswith("mo-lunar-lander"))
+
+
+def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, command: str) -> Path:
+    torch.set_num_threads(1)
+    result = RUNNERS[algorithm](env_id, seed, steps)
+    achieved = np.array([p["achieved_return"] for p in result.points], dtype=np.float64)
+    reward_dim = len(envs.REF_POINTS[env_id])
+    metrics = indicators(achieved.reshape(-1, reward_dim), envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS,
+                         envs.known_front(env_id))
+    payload = {
+        "format_version": RESULT_FORMAT_VERSION, "algorithm": algorithm, "env": env_id, "seed": seed,
+        "budget": steps, "steps": result.steps, "train_seconds": result.train_seconds,
+        "steps_per_second": result.steps / max(result.train_seconds, 1e-9),
+        "metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
+        "ref_point": [float(x) for x in envs.REF_POINTS[env_id]], "num_eval_weights": NUM_EVAL_WEIGHTS,
+        "points": result.points, "curve": result.curve, "hyperparameters": result.hyperparameters,
+        "command": command, "versions": {n: metadata.version(n) for n in ("pcn-explorer", "morl-baselines", "torch")},
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    path = result_path(out, algorithm, env_id, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = path.with_suffix(".json.tmp")
+    staging.write_text(json.dumps(payload, indent=1, allow_nan=False))
+    os.replace(staging, path)
+    return path
+
+
+def _csv(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="train and evaluate this PCN and its peers with one evaluator",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--algorithms", type=_csv, default=list(ALGORITHMS), help=f"comma-separated, of {ALGORITHMS}")
+    p.add_argument("--envs", type=_csv, default=list(ENVIRONMENTS), help="comma-separated environment ids")
+    p.add_argument("--seeds", type=lambda s: [int(x) for x in _csv(s)], default=[0, 1, 2])
+    p.add_argument("--steps", type=int, default=100_000, help="environment steps per run, the same for all")
+    p.add_argument("--out", type=Path, default=Path("docs/results/data"), help="folder of result files")
+    p.add_argument("--force", action="store_true", help="re-run results that already exist")
+    p.set_defaults(handler=run_compare)
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from agent.cli import CLIError
+
+    unknown = [a for a in args.algorithms if a not in ALGORITHMS]
+    if unknown:
+        raise CLIError(f"unknown algorithms {unknown}; choose from {ALGORITHMS}")
+    if args.steps < 1:
+        raise CLIError("--steps must be positive")
+    jobs = [(a, e, s) for e in args.envs for a in args.algorithms for s in args.seeds if supported(a, e)]
+    todo = [job for job in jobs if args.force or not result_path(args.out, *job).exists()]
+    sys.stdout.write(f"{len(jobs)} results wanted, {len(jobs) - len(todo)} present, {len(todo)} to run\n")
+    for algorithm, env_id, seed in tqdm(todo, unit="run"):
+        command = (f"pcn compare --algorithms {algorithm} --envs {env_id} --seeds {seed} --steps {args.steps} "
+                   f"--out {shlex.quote(str(args.out))}")
+        started = time.perf_counter()
+        path = run_one(algorithm, env_id, seed, args.steps, args.out, command)
+        logger.info("%s %s seed %d: %.0f s -> %s", algorithm, env_id, seed, time.perf_counter() - started, path)
+    return 0
