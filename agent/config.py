@@ -139,12 +139,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "max_buffer_size": 600,  # grid: 600, 6000
         "num_er_episodes": 20,
         "num_step_episodes": 10,  # grid: 10, 100
-        "num_model_updates": 50,  # grid: 50, 200
-        "max_return": [100.0, 150.0, 0.0, 0.0],
+        # grid: 50, 200. Episodes grow to 1,000 steps, so 50 updates per 10 episodes leave the model far
+        # behind its buffer (measured at 100k steps, seed 0: expected utility -1.1 with 50, 14.8 with 500).
+        "num_model_updates": 500,
+        "max_return": [100.0, 300.0, 0.0, 0.0],  # shaping returns above 200 occur in the buffer
         "scaling_factor": [0.01, 0.01, 0.01, 0.01, 0.001],
         "noise_strategy": "gaussian",  # decaying noise is what made the thesis's lander land
         "noise_start": 0.5,
-        "exploration_cutoff": 150_000,
+        "exploration_cutoff": 100_000,
         "min_exploration_ratio": 0.05,
         "eval_every": 20_000,
         "eval_max_points": 20,
@@ -153,11 +155,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "total_timesteps": 200_000,
         "learning_rate": 1e-3,  # grid: 0.01, 0.001, 0.004
         "batch_size": 256,  # grid: 256, 64
-        "hidden_dim": 64,  # grid: 64, 256
+        "hidden_dim": 256,  # grid: 64, 256
         "max_buffer_size": 600,  # grid: 600, 6000
         "num_er_episodes": 20,  # grid: 20, 100
         "num_step_episodes": 10,  # grid: 10, 100
-        "num_model_updates": 50,  # grid: 50, 200
+        # Episodes last up to 999 steps: 50 updates per 10 of them never fit the goal-reaching ones
+        # (measured: 0 of 4 commands reached the goal at 100k steps; with 500 updates all did).
+        "num_model_updates": 500,
         "max_return": [0.0, 0.0],
         "scaling_factor": [0.002, 0.01, 0.002],
         # Sparse reward: white noise averages out and never climbs the hill; coloured noise keeps
@@ -165,7 +169,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "noise_strategy": "pink",
         "random_episodes_noise": "pink",
         "noise_start": 0.8,
-        "exploration_cutoff": 150_000,  # grid: 100000, 300000, 1000000
+        "exploration_cutoff": 100_000,  # grid: 100000, 300000, 1000000
         "min_exploration_ratio": 0.1,
         "eval_every": 20_000,
         "eval_max_points": 20,
