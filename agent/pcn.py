@@ -139,6 +139,7 @@ class PCNTrainer:
         self.global_step = 0
         self.episodes_seen = 0
         self.last_eval: dict[str, float] = {}
+        self.last_eval_step = -1
         self.last_points: list[dict[str, Any]] = []
         self.start_time = time.perf_counter()
 
@@ -321,7 +322,8 @@ class PCNTrainer:
                     self._evaluate_and_report()
                     next_eval += config.eval_every
             status = "stopped" if self.stop_requested else "finished"
-            self._evaluate_and_report()
+            if self.last_eval_step != self.global_step:  # the last iteration may have just evaluated
+                self._evaluate_and_report()
         finally:
             wall = time.perf_counter() - self.start_time
             for callback in self.callbacks:
@@ -330,6 +332,7 @@ class PCNTrainer:
 
     def _evaluate_and_report(self) -> None:
         metrics, points = self.evaluate()
+        self.last_eval_step = self.global_step
         logger.info("step %d: %s", self.global_step, {k: round(v, 3) for k, v in metrics.items()})
         for callback in self.callbacks:
             callback.on_evaluation(self, self.global_step, metrics, points)

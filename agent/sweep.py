@@ -25,34 +25,38 @@ finds them by name):
 A grid sweep runs prod(len(values)) * len(seeds) trials, a random one num_samples * len(seeds).
 `env_id`, `seed`, `total_timesteps` and `torch_threads` come from the top-level keys only.
 
-Data flow (docs/DESIGN: only the driver writes the store): each trial is a Ray Tune function
+Data flow (only the driver writes the store): each trial is a Ray Tune function
 trainable running a `PCNTrainer` whose callback sends its training rows and evaluations to the driver
 with `ray.tune.report`, about once a second and at every evaluation. The driver's `ray.tune.Callback`
 writes one run per trial into the run store (run id `<sweep>-<trial id>`, `runs.sweep` = the sweep
 name) under the metric names `pcn train` uses, so the dashboard monitors sweep trials like any run.
 A trial ends by reporting its checkpoint folder (our format, written by `PCNTrainer.save`), which Ray
-keeps in the experiment folder; the best trial's is copied to `<checkpoints>/<sweep>-best`.
+keeps in the experiment folder and the run's `checkpoint` names; the best trial's is copied to
+`<checkpoints>/<sweep>-best`, which its run names instead.
 
-Resume: running the same sweep again (or with `--resume`) restores the Ray experiment in
-`<storage>/<name>`. Finished trials are not repeated; trials cut off by the interrupted driver start
-over (a trial's checkpoint holds no buffer or optimiser state), as a new run `<run id>-2` next to the
-old one, which is marked stopped; failed trials are rerun only with `--restart-errored`.
+Resume: Ctrl-C or SIGTERM stops a sweep cleanly (Tune saves its state; open runs are marked
+stopped). Running the same sweep again (or with `--resume`) restores the Ray experiment in
+`<storage>/<name>`: finished trials are not repeated; trials that were cut off start over (a
+trial's checkpoint holds no buffer or optimiser state) as a new run `<run id>-2` next to the stopped
+one; failed trials run again only with `--restart-errored`. A changed sweep file is refused, since
+Tune cannot change a search space on resume.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import logging
 import math
 import os
 import secrets
 import shutil
+import signal
 import statistics
 import sys
 import tempfile
+import threading
 import time
 import typing
 from collections.abc import Iterator
@@ -77,8 +81,6 @@ DEFAULT_CHECKPOINTS = Path("runs") / "checkpoints"
 SPEC_FILE = "pcn-sweep.json"
 """Written into the Ray experiment folder, so a resume can refuse a changed search space."""
 
-SWEEP_KEYS = frozenset({"name", "env", "steps", "seeds", "search", "num_samples", "search_seed", "metric",
-                        "mode", "cpus_per_trial", "params", "fixed"})
 RESERVED_FIELDS = {"env_id": "env", "seed": "seeds", "total_timesteps": "steps", "torch_threads": "cpus_per_trial"}
 MINIMISED_METRICS = frozenset({"igd", "additive_epsilon", "maximum_utility_loss", "sparsity"})
 RANGE_KEYS = frozenset({"low", "high", "log"})
@@ -124,6 +126,9 @@ class SweepSpec:
         return dataclasses.asdict(self)
 
 
+SWEEP_KEYS = frozenset(f.name for f in dataclasses.fields(SweepSpec))
+
+
 def resolve_sweep_path(text: str) -> Path:
     """A sweep file given by path, or by the name of a bundled sweep (`pcn sweep tiny-ccdst`)."""
     path = Path(text)
@@ -155,8 +160,9 @@ def load_sweep(path: Path, name: str | None = None) -> SweepSpec:
     metric = str(data.get("metric", "eval/hypervolume"))
     if not metric.startswith("eval/") or metric == "eval/":
         raise CLIError(f"{path}: `metric` must be eval/<indicator> (e.g. eval/hypervolume), got {metric!r}")
-    params, fixed = _fields(path, search, _mapping(path, "params", data.get("params")),
-                            _mapping(path, "fixed", data.get("fixed")))
+    params, fixed = _fields(
+        path, search, _mapping(path, "params", data.get("params")), _mapping(path, "fixed", data.get("fixed"))
+    )
     steps = data.get("steps")
     spec = SweepSpec(
         name=str(name or data.get("name") or path.stem),
@@ -210,8 +216,9 @@ def _mapping(path: Path, key: str, value: Any) -> dict[str, Any]:
     return dict(value)
 
 
-def _fields(path: Path, search: str, params: dict[str, Any],
-            fixed: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+def _fields(
+    path: Path, search: str, params: dict[str, Any], fixed: dict[str, Any]
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """`params` and `fixed` with their names checked against PCNConfig and numbers of the field's type."""
     known = {f.name for f in dataclasses.fields(PCNConfig)}
     types = typing.get_type_hints(PCNConfig)
@@ -289,13 +296,6 @@ def _config_probes(spec: SweepSpec) -> Iterator[tuple[str | None, Any]]:
             yield name, probe
 
 
-def grid_points(spec: SweepSpec) -> Iterator[dict[str, Any]]:
-    """Every combination of a grid sweep's searched values (seeds aside)."""
-    names = list(spec.params)
-    for values in itertools.product(*(spec.params[n] for n in names)):
-        yield dict(zip(names, values, strict=True))
-
-
 def first_trial_config(spec: SweepSpec) -> dict[str, Any]:
     """The PCNConfig fields of one trial, for checking before Ray starts that a trainer can be built."""
     values = {n: (v["low"] if isinstance(v, dict) else v[0]) for n, v in spec.params.items()}
@@ -327,8 +327,9 @@ class TuneReportCallback(Callback):
         if time.monotonic() - self._last_report >= self.report_seconds:
             self.report(trainer)
 
-    def on_evaluation(self, trainer: PCNTrainer, step: int, metrics: dict[str, float],
-                      points: list[dict[str, Any]]) -> None:
+    def on_evaluation(
+        self, trainer: PCNTrainer, step: int, metrics: dict[str, float], points: list[dict[str, Any]]
+    ) -> None:
         self._evals.append([step, dict(metrics), points])
         self.report(trainer)
 
@@ -336,8 +337,13 @@ class TuneReportCallback(Callback):
         """One Tune result: pending rows, the latest evaluation (what ranks the trial) and the status."""
         import ray.tune
 
-        result = {"step": trainer.global_step, "status": status, "train": self._train, "evals": self._evals,
-                  "eval": dict(trainer.last_eval)}
+        result = {
+            "step": trainer.global_step,
+            "status": status,
+            "train": self._train,
+            "evals": self._evals,
+            "eval": dict(trainer.last_eval),
+        }
         ray.tune.report(result, checkpoint=checkpoint)
         self._train, self._evals = [], []
         self._last_report = time.monotonic()
@@ -379,6 +385,7 @@ class DriverSettings:
     store_path: str
     num_trials: int
     metric_name: str
+    mode: str = "max"
     progress: bool = True
 
 
@@ -394,7 +401,8 @@ def _driver_callback(settings: DriverSettings) -> Any:
     pickles as a call to this function, so a restored sweep reports through the callback the current
     driver built (with today's --store and code), not through a stale copy.
     """
-    return _ACTIVE_DRIVERS.get(settings.sweep) or driver_callback_class()(settings)
+    active = _ACTIVE_DRIVERS.get(settings.sweep)
+    return active if active is not None else driver_callback_class()(settings)
 
 
 def driver_callback_class() -> type:
@@ -403,8 +411,11 @@ def driver_callback_class() -> type:
     if _DRIVER_CLASS is None:
         import ray.tune
 
-        _DRIVER_CLASS = type("SweepStoreCallback", (_SweepStoreWriter, ray.tune.Callback), {
-            "__doc__": _SweepStoreWriter.__doc__, "__module__": __name__})
+        _DRIVER_CLASS = type(
+            "SweepStoreCallback",
+            (_SweepStoreWriter, ray.tune.Callback),
+            {"__doc__": _SweepStoreWriter.__doc__, "__module__": __name__},
+        )
     return _DRIVER_CLASS
 
 
@@ -435,11 +446,12 @@ class _SweepStoreWriter:
         attempts: dict[str, list[RunRecord]] = {}
         for run in sorted(self.store.list_runs(), key=lambda r: r.started):
             if run.sweep == self.settings.sweep and run.id.startswith(prefix):
-                attempts.setdefault(run.id[len(prefix):].split("-")[0], []).append(run)
+                attempts.setdefault(run.id[len(prefix) :].split("-")[0], []).append(run)
         return attempts
 
     def finished_trials(self) -> int:
-        return sum(1 for runs in self.attempts.values() if runs[-1].status != "running")
+        """Trials already done in an earlier session (for the progress bar of a resumed sweep)."""
+        return sum(1 for runs in self.attempts.values() if runs[-1].status in ("finished", "failed"))
 
     def latest_run(self, trial_id: str) -> RunRecord | None:
         runs = self.attempts.get(trial_id)
@@ -449,8 +461,14 @@ class _SweepStoreWriter:
     def setup(self, **info: Any) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.settings.num_trials, initial=self.finished_trials(), unit="trial",
-                        desc=self.settings.sweep, disable=not self.settings.progress, dynamic_ncols=True)
+        self.bar = tqdm(
+            total=self.settings.num_trials,
+            initial=self.finished_trials(),
+            unit="trial",
+            desc=self.settings.sweep,
+            disable=not self.settings.progress,
+            dynamic_ncols=True,
+        )
 
     def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         self._open_run(trial)
@@ -470,20 +488,22 @@ class _SweepStoreWriter:
         status = trial.last_result.get("status", "finished")
         checkpoint = trial.checkpoint
         local = checkpoint is not None and checkpoint.filesystem.type_name == "local"
-        self.store.finish_run(run_id, "stopped" if status == "stopped" else "finished",
-                              checkpoint=checkpoint.path if local else None)
+        self.store.finish_run(
+            run_id, "stopped" if status == "stopped" else "finished", checkpoint=checkpoint.path if local else None
+        )
         value = trial.last_result.get("eval", {}).get(self.settings.metric_name)
         self._advance(f"{run_id}: {self.settings.metric_name} {_fmt(value)}", value)
 
     def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         run_id = self.runs.get(trial.trial_id) or self._open_run(trial)
         del self.runs[trial.trial_id]
-        error = _last_line(trial.get_error()) or "the trial failed (see its error.txt in the experiment folder)"
+        error = _trial_error(trial) or "the trial failed (see error.txt in its folder of the Ray experiment)"
         self.store.finish_run(run_id, "failed", error=error)
         self._advance(f"{run_id} failed: {error}", None)
 
     def on_experiment_end(self, trials: list, **info: Any) -> None:
-        self.close("the sweep ended before this trial finished")
+        if self.bar is not None:
+            self.bar.close()
 
     # ------------------------------------------------------------------------
     def _open_run(self, trial: Any) -> str:
@@ -492,8 +512,9 @@ class _SweepStoreWriter:
         suffix = f"-{len(previous) + 1}" if previous else ""
         run_id = f"{self.settings.sweep}-{trial.trial_id}{suffix}"
         stale = self.latest_run(trial.trial_id)
-        if stale is not None and stale.status == "running":
-            self.store.finish_run(stale.id, "stopped", error=f"sweep driver interrupted; trial restarted as {run_id}")
+        if stale is not None and stale.status in ("running", "stopped"):
+            reason = f"sweep driver interrupted; the trial restarted as {run_id}"
+            self.store.finish_run(stale.id, "stopped", error=reason)
         config = trial_pcn_config(trial.config).to_dict()
         self.store.create_run(self.settings.env, config, run_id=run_id, sweep=self.settings.sweep)
         previous.append(self.store.get_run(run_id))  # type: ignore[arg-type]
@@ -502,7 +523,8 @@ class _SweepStoreWriter:
 
     def _advance(self, line: str, value: float | None) -> None:
         if value is not None and math.isfinite(value):
-            self.best = value if self.best is None else max(self.best, value)
+            better = max if self.settings.mode == "max" else min
+            self.best = value if self.best is None else better(self.best, value)
         if self.bar is not None:
             if not self.bar.disable:
                 self.bar.write(line)
@@ -516,14 +538,20 @@ class _SweepStoreWriter:
         self.runs.clear()
         if self.bar is not None:
             self.bar.close()
-            self.bar = None
 
 
 def _fmt(value: float | None) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.4g}"
 
 
-def _last_line(text: Any) -> str:
+def _trial_error(trial: Any) -> str:
+    """The last line of a failed trial's traceback (the exception), as Tune wrote it down.
+
+    Tune writes error.txt into the trial's local folder before it calls the callbacks, and copies it
+    to the storage later, so the local file comes first.
+    """
+    local = Path(trial.error_file) if getattr(trial, "error_file", None) else None
+    text = local.read_text(errors="replace") if local is not None and local.is_file() else trial.get_error()
     lines = [line.strip() for line in str(text or "").splitlines() if line.strip()]
     return lines[-1][:500] if lines else ""
 
@@ -549,40 +577,75 @@ def _environment(values: dict[str, str]) -> Iterator[None]:
                 os.environ[key] = old
 
 
+QUIET_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_AIR_NEW_OUTPUT": "0", "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS": "1"}
+"""No usage stats; Tune's old, silent reporter at verbose=0 (our progress bar instead of its tables);
+no CSV or TensorBoard result files (the run store is the sink; the JSON logger is added explicitly)."""
+
+
 @contextmanager
 def ray_session(address: str | None, temp_dir: Path | None = None) -> Iterator[None]:
-    """Ray for the duration: a local cluster on all cores, or a connection to `address`.
+    """Ray for the duration: a local cluster on all cores, or a connection to the cluster at `address`.
 
-    Quiet and local: no usage stats, no dashboard, worker output not echoed (trial errors are
-    recorded by Tune), session files under `temp_dir` (a fresh temporary folder by default) rather
-    than /tmp/ray, and no token file in the home directory.
+    Worker output is not echoed to the driver: Tune records each trial's error in its folder.
     """
     import ray
 
-    if ray.is_initialized():  # the caller's Ray (a notebook, a test): use it, leave it running
-        yield
-        return
-    env = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_AIR_NEW_OUTPUT": "0", "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS": "1"}
-    if address is None and not ({"RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"} & set(os.environ)):
+    with _environment(QUIET_ENV):
+        if ray.is_initialized():  # the caller's Ray (a notebook, a test): use it and leave it running
+            yield
+        elif address is None:
+            with _local_ray(temp_dir):
+                yield
+        else:
+            _connect(address)
+            try:
+                yield
+            finally:
+                ray.shutdown()
+
+
+def _connect(address: str) -> None:
+    """Join the cluster at `address`; a wrong address or a missing token is the user's to fix."""
+    import ray
+    from ray.exceptions import AuthenticationError
+
+    try:
+        ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+    except (ConnectionError, AuthenticationError) as exc:
+        raise CLIError(f"cannot join the Ray cluster at {address}: {exc}") from None
+
+
+@contextmanager
+def _local_ray(temp_dir: Path | None) -> Iterator[None]:
+    """A local Ray that writes only where we say: session files and file locks under `temp_dir` (by
+    default a fresh temporary folder, removed afterwards) rather than /tmp/ray, no dashboard, and no
+    token file in the home directory (the token comes from the environment)."""
+    import ray
+
+    session_dir = Path(tempfile.mkdtemp(prefix="pcn-ray-") if temp_dir is None else temp_dir).resolve()
+    session_dir.mkdir(parents=True, exist_ok=True)
+    env = {"RAY_TMPDIR": str(session_dir)}
+    if not {"RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"} & set(os.environ):
         env["RAY_AUTH_TOKEN"] = _LOCAL_TOKEN
-    own_temp = address is None and temp_dir is None
-    session_dir = Path(tempfile.mkdtemp(prefix="pcn-ray-")) if own_temp else temp_dir
     with _environment(env):
         try:
-            if address is None:
-                ray.init(include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING,
-                         _temp_dir=str(Path(session_dir).resolve()))  # type: ignore[arg-type]
-            else:
-                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            ray.init(  # "local": a new cluster even when RAY_ADDRESS names another one
+                address="local",
+                include_dashboard=False,
+                log_to_driver=False,
+                logging_level=logging.WARNING,
+                _temp_dir=str(session_dir),
+            )
             yield
         finally:
             ray.shutdown()
-            if own_temp:
-                shutil.rmtree(session_dir, ignore_errors=True)  # type: ignore[arg-type]
+            if temp_dir is None:
+                shutil.rmtree(session_dir, ignore_errors=True)
 
 
-def _tuner(spec: SweepSpec, experiment: Path, driver: Any, max_concurrent: int | None, resume: bool,
-           restart_errored: bool) -> Any:
+def _tuner(
+    spec: SweepSpec, experiment: Path, driver: Any, max_concurrent: int | None, resume: bool, restart_errored: bool
+) -> Any:
     """A new Tuner for the sweep, or the one restored from `experiment`."""
     from ray import tune
     from ray.tune.logger import JsonLoggerCallback
@@ -590,18 +653,17 @@ def _tuner(spec: SweepSpec, experiment: Path, driver: Any, max_concurrent: int |
 
     trainable = tune.with_resources(pcn_trial, {"cpu": spec.cpus_per_trial})
     if resume:
-        return tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True,
-                                  restart_errored=restart_errored)
-    tune_config = tune.TuneConfig(
-        num_samples=spec.num_samples if spec.search == "random" else 1,
-        search_alg=BasicVariantGenerator(constant_grid_search=True, random_state=spec.search_seed),
-        max_concurrent_trials=max_concurrent,
+        return tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, restart_errored=restart_errored)
+    search = BasicVariantGenerator(
+        max_concurrent=max_concurrent or 0, constant_grid_search=True, random_state=spec.search_seed
     )
+    tune_config = tune.TuneConfig(num_samples=spec.num_samples if spec.search == "random" else 1, search_alg=search)
     run_config = tune.RunConfig(
-        name=experiment.name, storage_path=str(experiment.parent), verbose=0,
+        name=experiment.name,
+        storage_path=str(experiment.parent),
+        verbose=0,
         callbacks=[driver, JsonLoggerCallback()],  # JSON results keep Ray's own analysis tools working
         failure_config=tune.FailureConfig(max_failures=0),
-        checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
     )
     return tune.Tuner(trainable, param_space=param_space(spec), tune_config=tune_config, run_config=run_config)
 
@@ -637,6 +699,8 @@ class TrialOutcome:
     value: float | None
     checkpoint: Any
     error: bool
+    completed: bool
+    """Reported its final result (an interrupted driver leaves trials that did not)."""
 
 
 def trial_outcomes(results: Any, spec: SweepSpec) -> list[TrialOutcome]:
@@ -647,13 +711,22 @@ def trial_outcomes(results: Any, spec: SweepSpec) -> list[TrialOutcome]:
         value = metrics.get("eval", {}).get(spec.metric_name)
         finite = value is not None and math.isfinite(value)
         params = {k: v for k, v in (result.config or {}).items() if k in spec.params or k == "seed"}
-        outcomes.append(TrialOutcome(str(metrics.get("trial_id", "")), params, float(value) if finite else None,
-                                     result.checkpoint, result.error is not None))
+        completed = result.error is None and metrics.get("status") in ("finished", "stopped")
+        outcomes.append(
+            TrialOutcome(
+                str(metrics.get("trial_id", "")),
+                params,
+                float(value) if finite else None,
+                result.checkpoint,
+                result.error is not None,
+                completed,
+            )
+        )
     return outcomes
 
 
 def best_outcome(outcomes: list[TrialOutcome], mode: str) -> TrialOutcome | None:
-    ranked = [o for o in outcomes if o.value is not None and o.checkpoint is not None and not o.error]
+    ranked = [o for o in outcomes if o.completed and o.value is not None and o.checkpoint is not None]
     if not ranked:
         return None
     return (max if mode == "max" else min)(ranked, key=lambda o: o.value)  # type: ignore[arg-type, return-value]
@@ -686,58 +759,107 @@ def top_configurations(outcomes: list[TrialOutcome], mode: str, count: int = 5) 
     """(mean, standard deviation, seeds, parameters) of the best configurations over their seeds."""
     groups: dict[str, list[float]] = {}
     for outcome in outcomes:
-        if outcome.value is not None:
-            params = " ".join(f"{k}={v}" for k, v in sorted(outcome.params.items()) if k != "seed")
+        if outcome.completed and outcome.value is not None:
+            params = _params_text({k: v for k, v in outcome.params.items() if k != "seed"})
             groups.setdefault(params or "(fixed)", []).append(outcome.value)
     rows = [(statistics.fmean(v), statistics.pstdev(v), len(v), p) for p, v in groups.items()]
     return sorted(rows, key=lambda r: r[0], reverse=mode == "max")[:count]
 
 
-def _summary(spec: SweepSpec, outcomes: list[TrialOutcome], best: TrialOutcome | None, best_run: str | None,
-             best_path: Path | None, store: Path) -> str:
-    errors = sum(o.error for o in outcomes)
-    lines = [f"sweep {spec.name}: {len(outcomes)} trials, {errors} failed; runs tagged {spec.name!r} in {store}"]
+def _params_text(params: dict[str, Any]) -> str:
+    return " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sorted(params.items()))
+
+
+def _summary(
+    spec: SweepSpec,
+    outcomes: list[TrialOutcome],
+    best: TrialOutcome | None,
+    best_run: str | None,
+    best_path: Path | None,
+    store: Path,
+) -> str:
+    completed, errors = sum(o.completed for o in outcomes), sum(o.error for o in outcomes)
+    lines = [
+        f"sweep {spec.name}: {completed} of {spec.num_trials()} trials finished, {errors} failed; "
+        f"runs tagged {spec.name!r} in {store}"
+    ]
     if best is not None:
-        params = " ".join(f"{k}={v}" for k, v in sorted(best.params.items()))
+        params = _params_text(best.params)
         lines.append(f"best {spec.metric} {best.value:.6g}: run {best_run} ({params})")
         lines.append(f"best checkpoint -> {best_path}")
     top = top_configurations(outcomes, spec.mode)
     if len(top) > 1:
         lines.append(f"top configurations by mean {spec.metric} over seeds:")
-        lines += [f"  {mean:.6g} ± {std:.2g} ({n} seeds)  {params}" for mean, std, n, params in top]
+        lines += [
+            f"  {mean:.6g}" + (f" ± {std:.2g} ({n} seeds)" if n > 1 else "") + f"  {params}"
+            for mean, std, n, params in top
+        ]
     return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------- the command
 def register(sub: argparse._SubParsersAction) -> None:
     """Add `pcn sweep` to the `pcn` command (without importing ray: it is an optional extra)."""
+    bundled = ", ".join(sorted(path.stem for path in BUNDLED_SWEEPS.glob("*.yaml")))
     p = sub.add_parser(
         "sweep",
         help="grid or random hyperparameter search on Ray Tune (locally or on a cluster)",
-        description="Run a hyperparameter sweep described by a YAML file (see the thesis grids in "
-        f"{BUNDLED_SWEEPS}; pass a bundled sweep by name, e.g. `pcn sweep tiny-ccdst`). Each trial trains "
-        "one PCN on one CPU; trials report to this process, which records one run per trial in the run "
-        "store (the dashboard shows them live) and copies the best trial's checkpoint to "
-        "CHECKPOINTS/NAME-best. Running the same sweep again resumes it without repeating finished trials. "
-        "Needs the optional extra: pip install 'pcn-explorer[sweep]'.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Run the hyperparameter sweep a YAML file describes (format: the docstring of "
+        f"agent/sweep.py), or a bundled sweep by name: {bundled}. Each trial trains one PCN on one CPU and "
+        "reports to this process, which records one run per trial in the run store (the dashboard shows "
+        "them live) and copies the best trial's checkpoint to CHECKPOINTS/NAME-best. Running a sweep "
+        "again resumes it without repeating finished trials. Needs the extra: pip install 'pcn-explorer[sweep]'.",
     )
-    p.add_argument("config", help="sweep YAML file, or the name of a bundled sweep")
-    p.add_argument("--address", help="Ray cluster to run on (e.g. auto, or HEAD_IP:6379); default: start a "
-                   "local Ray on all cores")
-    p.add_argument("--max-concurrent", type=int, help="most trials at once (default: as many as CPUs allow)")
-    p.add_argument("--name", help="sweep name (default: the file's `name`, else its stem)")
-    p.add_argument("--store", type=Path, default=DEFAULT_STORE, help="run store (SQLite) the trials are recorded in")
-    p.add_argument("--storage", type=Path, default=DEFAULT_STORAGE, help="folder of Ray experiments; the sweep "
-                   "lives in STORAGE/NAME (on a multi-node cluster: a path every node shares)")
-    p.add_argument("--checkpoints", type=Path, default=DEFAULT_CHECKPOINTS, help="folder the best checkpoint "
-                   "is copied to, as NAME-best")
-    p.add_argument("--resume", action="store_true", help="resume STORAGE/NAME, failing if there is nothing to "
-                   "resume (a sweep whose folder exists is resumed anyway)")
+    p.add_argument("config", metavar="CONFIG", help="sweep YAML file, or the name of a bundled sweep")
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="Ray cluster to run on: auto (the cluster this machine "
+        "belongs to) or HEAD_IP:6379 (default: start a local Ray on all cores)",
+    )
+    p.add_argument(
+        "--max-concurrent",
+        type=int,
+        metavar="N",
+        help="most trials at once (default: as many as the CPUs allow, one per trial)",
+    )
+    p.add_argument("--name", help="sweep name (default: the file's `name`, else the file's stem)")
+    p.add_argument(
+        "--store",
+        type=Path,
+        default=DEFAULT_STORE,
+        metavar="FILE",
+        help="run store (SQLite) the trials are recorded in (default: %(default)s)",
+    )
+    p.add_argument(
+        "--storage",
+        type=Path,
+        default=DEFAULT_STORAGE,
+        metavar="DIR",
+        help="folder of Ray "
+        "experiments; the sweep lives in DIR/NAME; on a multi-node cluster every node must see "
+        "it at the same path (default: %(default)s)",
+    )
+    p.add_argument(
+        "--checkpoints",
+        type=Path,
+        default=DEFAULT_CHECKPOINTS,
+        metavar="DIR",
+        help="folder the best checkpoint is copied to, as NAME-best (default: %(default)s)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="resume DIR/NAME and fail if there is nothing to resume (an existing sweep is resumed even without it)",
+    )
     p.add_argument("--restart-errored", action="store_true", help="on resume, run failed trials again")
-    p.add_argument("--ray-temp", type=Path, help="folder for the local Ray's session files (default: a fresh "
-                   "temporary folder, removed afterwards)")
-    p.add_argument("--dry-run", action="store_true", help="validate the file and print the trial count only")
+    p.add_argument(
+        "--ray-temp",
+        type=Path,
+        metavar="DIR",
+        help="session files of the local Ray (default: a fresh temporary folder, removed afterwards)",
+    )
+    p.add_argument("--dry-run", action="store_true", help="check the file and print the number of trials")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=run_sweep)
 
@@ -748,12 +870,15 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.max_concurrent is not None and args.max_concurrent < 1:
         raise CLIError("--max-concurrent must be at least 1")
     if args.address and args.address.startswith("ray://"):
-        raise CLIError("Ray Client addresses (ray://) run the sweep driver on the head node, away from the run "
-                       "store; run pcn sweep on a cluster node with --address auto or HEAD_IP:6379")
+        raise CLIError(
+            "Ray Client addresses (ray://) run the sweep driver on the head node, away from the run "
+            "store; run pcn sweep on a cluster node with --address auto or HEAD_IP:6379"
+        )
     seeds = f"{len(spec.seeds)} seed{'s' if len(spec.seeds) > 1 else ''}"
     searched = ", ".join(spec.params) or "nothing"
-    sys.stdout.write(f"sweep {spec.name}: {spec.num_trials()} trials of {spec.env} ({spec.search} search over "
-                     f"{searched}; {seeds})\n")
+    sys.stdout.write(
+        f"sweep {spec.name}: {spec.num_trials()} trials of {spec.env} ({spec.search} search over {searched}; {seeds})\n"
+    )
     if args.dry_run:
         return 0
     _check_trainer(path, spec)
@@ -763,14 +888,24 @@ def run_sweep(args: argparse.Namespace) -> int:
         raise CLIError("pcn sweep needs Ray Tune: pip install 'pcn-explorer[sweep]'") from None
     experiment = (args.storage / spec.name).resolve()
     resume = _should_resume(experiment, spec, args.resume)
-    settings = DriverSettings(spec.name, spec.env, str(args.store.resolve()), spec.num_trials(), spec.metric_name,
-                              progress=not args.no_progress)
+    if resume and args.max_concurrent is not None:
+        logger.warning("--max-concurrent is ignored on resume: Ray Tune keeps the limit the sweep started with")
+    if args.address and args.ray_temp:
+        logger.warning("--ray-temp is ignored with --address: the cluster keeps its own session files")
+    settings = DriverSettings(
+        spec.name,
+        spec.env,
+        str(args.store.resolve()),
+        spec.num_trials(),
+        spec.metric_name,
+        spec.mode,
+        progress=not args.no_progress,
+    )
     with ray_session(args.address, args.ray_temp):
         return _drive(spec, experiment, settings, args, resume)
 
 
-def _drive(spec: SweepSpec, experiment: Path, settings: DriverSettings, args: argparse.Namespace,
-           resume: bool) -> int:
+def _drive(spec: SweepSpec, experiment: Path, settings: DriverSettings, args: argparse.Namespace, resume: bool) -> int:
     """Run (or resume) the Tuner with our driver callback, then install the best checkpoint."""
     driver = driver_callback_class()(settings)
     _ACTIVE_DRIVERS[spec.name] = driver
@@ -779,7 +914,8 @@ def _drive(spec: SweepSpec, experiment: Path, settings: DriverSettings, args: ar
             experiment.mkdir(parents=True, exist_ok=True)
             (experiment / SPEC_FILE).write_text(json.dumps(spec.to_dict(), indent=2))
         tuner = _tuner(spec, experiment, driver, args.max_concurrent, resume, args.restart_errored)
-        results = tuner.fit()
+        with _sigterm_as_interrupt():
+            results = tuner.fit()
     finally:
         driver.close("sweep driver interrupted; resume with pcn sweep --resume")
         _ACTIVE_DRIVERS.pop(spec.name, None)
@@ -789,14 +925,29 @@ def _drive(spec: SweepSpec, experiment: Path, settings: DriverSettings, args: ar
     if best is not None:
         best_path = install_best_checkpoint(best.checkpoint, args.checkpoints / f"{spec.name}-best")
         best_run = _record_best(driver, best.trial_id, best_path)
-    else:
-        logger.warning("no trial reported %s with a checkpoint; no best checkpoint written", spec.metric)
+    elif any(o.completed for o in outcomes):
+        logger.warning("no finished trial reported %s; no best checkpoint written", spec.metric)
     sys.stdout.write(_summary(spec, outcomes, best, best_run, best_path, args.store))
-    unfinished = len(outcomes) - results.num_terminated - results.num_errors
+    unfinished = spec.num_trials() - sum(o.completed or o.error for o in outcomes)
     if unfinished:
         sys.stdout.write(f"{unfinished} trials did not finish; resume with: pcn sweep {args.config} --resume\n")
         return 130
-    return 1 if results.num_errors else 0
+    return 1 if any(o.error for o in outcomes) else 0
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM (a batch scheduler's warning, `kill`) stops the sweep as Ctrl-C does: Tune saves the
+    experiment state and the driver marks the open runs stopped, so `--resume` picks up from there.
+    Tune itself stops gracefully on SIGINT and SIGUSR1 only."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: signal.raise_signal(signal.SIGUSR1))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _record_best(driver: Any, trial_id: str, path: Path) -> str | None:
@@ -804,7 +955,8 @@ def _record_best(driver: Any, trial_id: str, path: Path) -> str | None:
     run = driver.latest_run(trial_id)
     if run is None:
         return None
-    driver.store.finish_run(run.id, run.status, checkpoint=str(path.resolve()), error=run.error)
+    if run.checkpoint != str(path.resolve()):
+        driver.store.finish_run(run.id, run.status, checkpoint=str(path.resolve()), error=run.error)
     return run.id
 
 
@@ -818,10 +970,13 @@ def _should_resume(experiment: Path, spec: SweepSpec, requested: bool) -> bool:
         return False
     saved_path = experiment / SPEC_FILE
     saved = json.loads(saved_path.read_text()) if saved_path.is_file() else None
-    if saved is not None and saved != json.loads(json.dumps(spec.to_dict())):
-        changed = sorted(k for k in saved if saved.get(k) != spec.to_dict().get(k))
-        raise CLIError(f"{experiment}: this sweep was started with different {changed}; Ray Tune cannot change "
-                       "a sweep on resume: pass --name for a new sweep (or remove the folder)")
+    current = json.loads(json.dumps(spec.to_dict()))
+    if saved is not None and saved != current:
+        changed = sorted(k for k in current if saved.get(k) != current[k])
+        raise CLIError(
+            f"{experiment}: this sweep was started with different {changed}; Ray Tune cannot change "
+            "a sweep on resume: pass --name for a new sweep (or remove the folder)"
+        )
     logger.info("resuming the sweep in %s", experiment)
     return True
 
@@ -829,10 +984,15 @@ def _should_resume(experiment: Path, spec: SweepSpec, requested: bool) -> bool:
 def _check_trainer(path: Path, spec: SweepSpec) -> None:
     """Build one trial's trainer before starting Ray, so a mismatched field fails in a second, not in
     every trial (e.g. a max_return of the wrong length for the environment)."""
+    import torch
+
     from agent.pcn import PCNTrainer
 
-    try:
-        trainer = PCNTrainer(trial_pcn_config(first_trial_config(spec)))
-    except (TypeError, ValueError) as exc:
-        raise CLIError(f"{path}: {exc}") from None
-    trainer.close()
+    threads = torch.get_num_threads()
+    with torch.random.fork_rng(devices=[]):  # the trainer seeds torch and sets its threads: undo both
+        try:
+            PCNTrainer(trial_pcn_config(first_trial_config(spec))).close()
+        except (TypeError, ValueError) as exc:
+            raise CLIError(f"{path}: {exc}") from None
+        finally:
+            torch.set_num_threads(threads)
