@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from agent.store import DEFAULT_STORE
@@ -25,12 +26,17 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
 
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
+    from pydantic import ValidationError
 
     from server.app import create_app
-    from server.settings import Settings
+    from server.settings import InsecureBindingError, Settings
 
-    settings = Settings(host=args.host, port=args.port, checkpoints_dir=args.checkpoints,
-                        store_path=args.store, token=args.token)
-    settings.check_binding()
+    try:
+        settings = Settings(host=args.host, port=args.port, checkpoints_dir=args.checkpoints,
+                            store_path=args.store, token=args.token)
+        settings.check_binding()
+    except (InsecureBindingError, ValidationError) as exc:
+        sys.stderr.write(f"pcn serve: error: {exc}\n")
+        return 2
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
     return 0
