@@ -1,0 +1,319 @@
+"""The 3-D viser view: it serves its bundled client, draws the front, and rolls out what is clicked.
+
+Checkpoints come from real `pcn train` runs (CCDST and the 4-objective lunar lander, trained side
+by side once per module). Rollouts are compared with `agent.cli.evaluate_checkpoint`, which is what
+`pcn eval --json` prints, so a path that ended anywhere else would fail here.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from concurrent.futures import Future
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.cli import build_parser, evaluate_checkpoint, main
+from server.viser_view import ViewerHandle, run_viser, start_viewer
+from server.viser_view.env_panels import lunar_lander_panel
+from server.viser_view.scene import ViserFrontView
+from server.viser_view.space import HORIZON, NO_COLOUR, AxisChoice, ObjectiveSpace, project, viridis
+from server.viser_view.viewer import FrontViewer, RolloutTrace, ViewerError
+
+pytestmark = [
+    # Box2D's SWIG types and the lunar lander's float64 bounds warn on import and make; not ours.
+    pytest.mark.filterwarnings("ignore:builtin type .* has no __module__ attribute:DeprecationWarning"),
+    pytest.mark.filterwarnings("ignore:.*precision lowered by casting to float32:UserWarning"),
+]
+
+CCDST = "ccdst-tiny"
+LANDER = "lander-tiny"
+_TRAININGS = {
+    CCDST: ["--env", "ccdst-v0", "--steps", "600"],
+    LANDER: [
+        "--env",
+        "mo-lunar-lander-continuous-deterministic-v0",
+        "--steps",
+        "2000",
+        "--eval-every",
+        "0",
+        "--num-model-updates",
+        "5",
+        "--eval-max-points",
+        "3",
+    ],
+}
+TIMEOUT = 60
+
+
+@pytest.fixture(scope="module")
+def checkpoints_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two tiny checkpoints, plus a staging dot-folder and a broken folder that must be skipped."""
+    folder = tmp_path_factory.mktemp("viser") / "checkpoints"
+    processes = {
+        name: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "agent.cli",
+                "train",
+                *args,
+                "--seed",
+                "0",
+                "--out",
+                str(folder / name),
+                "--no-store",
+                "--no-progress",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+        )
+        for name, args in _TRAININGS.items()
+    }
+    for name, process in processes.items():
+        output, _ = process.communicate(timeout=180)
+        assert process.returncode == 0, f"training {name} failed:\n{output.decode()}"
+    shutil.copytree(folder / CCDST, folder / ".ccdst-tiny.staging")
+    (folder / "broken").mkdir()
+    (folder / "broken" / "checkpoint.json").write_text("{not json")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def handle(checkpoints_dir: Path) -> Iterator[ViewerHandle]:
+    viewer = start_viewer(checkpoints_dir, port=0)
+    yield viewer
+    viewer.stop()
+
+
+@pytest.fixture
+def view(handle: ViewerHandle) -> ViserFrontView:
+    """The module's view, back on the CCDST checkpoint in its default axes, without rollouts."""
+    view = handle.view
+    view.select_checkpoint(CCDST)
+    view.set_axes(AxisChoice.default(view.viewer.names))
+    view.clear()
+    view.gui_seed.value = 0
+    return view
+
+
+def _finished(future: Future[RolloutTrace | None]) -> RolloutTrace:
+    trace = future.result(timeout=TIMEOUT)
+    assert trace is not None and trace.finished
+    return trace
+
+
+def _get(url: str) -> tuple[str, str]:
+    with urllib.request.urlopen(url, timeout=10) as response:
+        return response.headers.get("Content-Type", ""), response.read().decode("utf-8")
+
+
+def _live_nodes(handle: ViewerHandle, prefix: str) -> set[str]:
+    # viser offers no public listing of scene nodes; its name -> handle map is the ground truth.
+    names = handle.server.scene._handle_from_node_name
+    return {name for name, node in names.items() if name.startswith(prefix) and not node._impl.removed}
+
+
+# ---------------------------------------------------------------------- serving
+def test_serves_its_bundled_client_on_a_free_port(handle: ViewerHandle) -> None:
+    assert handle.port > 0 and handle.url == f"http://127.0.0.1:{handle.port}"
+    content_type, page = _get(handle.url + "/")
+    assert content_type.startswith("text/html")
+    assert '<div id="root">' in page
+    # Everything is inlined: no script, stylesheet or font is fetched from anywhere.
+    assert re.findall(r'(?:src|href)="(https?://[^"]+)"', page) == []
+
+
+def test_first_checkpoint_is_shown_and_broken_ones_are_skipped(handle: ViewerHandle) -> None:
+    assert handle.view.viewer.checkpoint_ids == [CCDST, LANDER]
+    assert handle.view.gui_checkpoint.options == (CCDST, LANDER)
+
+
+def test_unknown_checkpoint_and_empty_folder_are_user_errors(checkpoints_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ViewerError, match="no checkpoint 'nope'"):
+        FrontViewer(checkpoints_dir, "nope")
+    with pytest.raises(ViewerError, match="no checkpoints"):
+        FrontViewer(tmp_path)
+    # Through the CLI: a one-line error and exit status 2, no server left running.
+    assert main(["viser", "--checkpoints", str(checkpoints_dir), "--checkpoint", "nope", "--port", "0"]) == 2
+
+
+def test_checkpoints_trained_later_appear_in_the_picker(checkpoints_dir: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "checkpoints"
+    shutil.copytree(checkpoints_dir / CCDST, folder / CCDST)
+    with start_viewer(folder, port=0) as viewer:
+        assert viewer.view.gui_checkpoint.options == (CCDST,)
+        shutil.copytree(checkpoints_dir / LANDER, folder / "a-newer-one")
+        viewer.view.refresh_checkpoints()  # what a browser connecting triggers
+        assert viewer.view.gui_checkpoint.options == ("a-newer-one", CCDST)
+        assert viewer.view.gui_checkpoint.value == CCDST  # the shown checkpoint stays
+
+
+def test_pcn_viser_is_registered() -> None:
+    args = build_parser().parse_args(["viser", "--checkpoint", CCDST, "--port", "0"])
+    assert args.handler is run_viser
+    assert (args.checkpoint, args.checkpoints, args.host, args.port) == (CCDST, Path("checkpoints"), "127.0.0.1", 0)
+
+
+# ---------------------------------------------------------------------- the front
+def test_one_clickable_point_per_front_point(handle: ViewerHandle, view: ViserFrontView) -> None:
+    front = view.viewer.checkpoint.front.points
+    assert len(view.point_handles) == len(front) > 0
+    assert _live_nodes(handle, "/objective_space/front/") == {
+        f"/objective_space/front/point_{i}" for i in range(len(front))
+    }
+    positions = np.array([h.position for h in view.point_handles])
+    achieved = np.array([[*p.achieved_return, p.length] for p in front])
+    np.testing.assert_allclose(positions, view.viewer.space.normalise(achieved), atol=1e-9)
+    assert np.all((positions >= -1e-9) & (positions <= 1 + 1e-9))  # the front fills the unit cube
+
+
+def test_two_objective_front_uses_the_horizon_as_third_axis(view: ViserFrontView) -> None:
+    assert view.viewer.axes == AxisChoice("time", "treasure", HORIZON, NO_COLOUR)
+    assert [d.value for d in view.gui_axes] == ["time", "treasure", HORIZON]
+
+
+def test_clicking_a_point_ends_where_pcn_eval_says(
+    handle: ViewerHandle, view: ViserFrontView, checkpoints_dir: Path
+) -> None:
+    seed = 3
+    view.gui_seed.value = seed
+    expected = evaluate_checkpoint(checkpoints_dir / CCDST, episodes=1, seed=seed)["points"]
+    for index in (0, len(expected) - 1):
+        trace = _finished(view.on_point_click(index))
+        np.testing.assert_allclose(trace.achieved_return, expected[index]["achieved_return"], atol=1e-6)
+        point = view.viewer.checkpoint.front.points[index]
+        assert trace.command.desired_return == tuple(point.desired_return)
+        # The drawn polyline runs from the origin to the achieved return, in the current axes.
+        path = view.rollout_nodes[trace.number]["path"]
+        achieved_at = project(
+            view.viewer.space, view.viewer.axes, np.array([*expected[index]["achieved_return"], trace.length])
+        )
+        np.testing.assert_allclose(path.points[0][0], view.viewer.origin_position(), atol=1e-6)
+        np.testing.assert_allclose(path.points[-1][1], achieved_at[0], atol=1e-6)
+        desired = view.rollout_nodes[trace.number]["desired"]
+        np.testing.assert_allclose(desired.position, view.viewer.desired_position(trace), atol=1e-9)
+        # The clicked command is now in the inputs, ready to be edited and run again.
+        assert [h.value for h in view.gui_returns] == [round(v, 3) for v in point.desired_return]
+    assert len(view.viewer.traces) == 2 and len(_live_nodes(handle, "/objective_space/rollouts/r1/")) >= 4
+
+
+def test_run_button_rolls_out_the_typed_command(view: ViserFrontView) -> None:
+    from agent.rollout import episode_return
+
+    view.gui_returns[0].value, view.gui_returns[1].value = -3.0, 4.5
+    view.gui_horizon.value, view.gui_seed.value = 3, 7
+    trace = _finished(view.run_command())
+    checkpoint = view.viewer.checkpoint
+    env = checkpoint.make_env()
+    expected, length = episode_return(checkpoint.policy, env, np.array([-3.0, 4.5]), 3.0, seed=7)
+    env.close()
+    np.testing.assert_allclose(trace.achieved_return, expected, atol=1e-6)
+    assert (trace.length, trace.command.seed, trace.command.desired_horizon) == (length, 7, 3.0)
+
+
+def test_ccdst_panel_draws_the_seabed_and_where_the_submarine_stopped(
+    handle: ViewerHandle, view: ViserFrontView
+) -> None:
+    from agent.envs.ccdst import treasure_value
+
+    assert {"/environment/seabed", "/environment/surface"} <= _live_nodes(handle, "/environment/")
+    trace = _finished(view.on_point_click(0))
+    assert trace.observations.shape == (trace.length + 1, 2)  # the reset position and one per step
+    np.testing.assert_allclose(trace.observations[0], [0.0, 0.0])
+    if trace.achieved_return[1] > 0:  # it found treasure: its last position is where it lies
+        distance = float(np.hypot(*trace.observations[-1]))
+        assert treasure_value(distance) == pytest.approx(trace.achieved_return[1], abs=1e-4)
+    assert f"/environment/rollouts/r{trace.number}/path" in _live_nodes(handle, "/environment/")
+
+
+def test_switching_axes_redraws_points_and_paths(view: ViserFrontView) -> None:
+    trace = _finished(view.on_point_click(0))
+    before = np.array([h.position for h in view.point_handles])
+    view.gui_axes[0].value = "treasure"  # what a person does in the dropdown
+    view.gui_axes[1].value = "time"
+    view.gui_colour.value = "treasure"
+    assert view.viewer.axes == AxisChoice("treasure", "time", HORIZON, "treasure")
+    after = np.array([h.position for h in view.point_handles])
+    np.testing.assert_allclose(after, before[:, [1, 0, 2]], atol=1e-9)
+    colours = viridis(view.viewer.space.normalise(view.viewer.front_values())[:, 1])
+    assert [tuple(h.color) for h in view.point_handles] == [tuple(int(c) for c in row) for row in colours]
+    path = view.rollout_nodes[trace.number]["path"]
+    np.testing.assert_allclose(path.points[-1][1], view.viewer.path_positions(trace)[-1], atol=1e-6)
+    with pytest.raises(ValueError, match="unknown dimension"):
+        view.set_axes(AxisChoice("time", "fuel", HORIZON))
+
+
+def test_several_rollouts_stay_until_clear(handle: ViewerHandle, view: ViserFrontView) -> None:
+    traces = [_finished(view.on_point_click(i)) for i in (0, 1)]
+    assert len({t.colour for t in traces}) == 2
+    assert set(view.rollout_nodes) == {0, 1}
+    assert "#2" in view.gui_legend.content
+    view.clear()
+    assert view.rollout_nodes == {} and view.viewer.traces == []
+    assert _live_nodes(handle, "/objective_space/rollouts/") == set()
+    assert _live_nodes(handle, "/environment/rollouts/") == set()
+    assert "#1" not in view.gui_legend.content
+    assert len(view.point_handles) == len(view.viewer.checkpoint.front.points)  # the front stays
+
+
+def test_checkpoint_picker_shows_the_four_objective_lander(handle: ViewerHandle, view: ViserFrontView) -> None:
+    _finished(view.on_point_click(0))
+    view.gui_checkpoint.value = LANDER
+    viewer = view.viewer
+    assert viewer.checkpoint_id == LANDER and viewer.traces == [] and view.rollout_nodes == {}
+    names = list(viewer.checkpoint.meta.spaces.objective_names)
+    assert viewer.axes == AxisChoice(names[0], names[1], names[2], names[3])  # the fourth colours
+    assert len(view.gui_returns) == 4
+    assert len(view.point_handles) == len(viewer.checkpoint.front.points)
+    assert "/environment/pad" in _live_nodes(handle, "/environment/")
+    trace = _finished(view.on_point_click(0))
+    panel_path = view.viewer.panel_path(trace)
+    assert panel_path is not None and panel_path.shape == (trace.length + 1, 3)
+
+
+def test_lunar_lander_panel_maps_position_over_time() -> None:
+    panel = lunar_lander_panel(time_steps=100.0)
+    observations = np.zeros((3, 8))
+    observations[:, 0] = [-1.0, 0.0, 1.0]  # screen edges and the pad's centre
+    observations[:, 1] = [1.5, 0.75, 0.0]  # start height, half-way, pad height
+    expected = np.array([[0.0, 0.0, 1.0], [0.5, 0.01, 0.5], [1.0, 0.02, 0.0]])  # (x, time, height)
+    np.testing.assert_allclose(panel.trajectory(observations), expected)
+
+
+def test_objective_space_includes_the_origin_and_survives_constant_objectives() -> None:
+    space = ObjectiveSpace.from_values(["a", "b", HORIZON], np.array([[-10.0, 5.0, 4.0], [-2.0, 5.0, 8.0]]))
+    np.testing.assert_allclose(space.low, [-10.0, 0.0, 0.0])
+    np.testing.assert_allclose(space.high, [0.0, 5.0, 8.0])
+    flat = ObjectiveSpace.from_values(["a", HORIZON], np.array([[0.0, 3.0], [0.0, 6.0]]))
+    assert np.all(np.isfinite(flat.normalise(np.array([[0.0, 3.0]]))))
+
+
+# ---------------------------------------------------------------------- shutdown
+def test_stop_frees_the_port_and_every_thread(checkpoints_dir: Path) -> None:
+    before = set(threading.enumerate())
+    viewer = start_viewer(checkpoints_dir, CCDST, port=0)
+    port = viewer.port
+    _get(viewer.url)
+    _finished(viewer.view.on_point_click(0))
+    viewer.stop()
+    viewer.stop()  # a second stop is harmless
+    deadline = time.monotonic() + 10
+    while {t for t in threading.enumerate() if t.is_alive()} - before and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert {t.name for t in set(threading.enumerate()) - before if t.is_alive()} == set()
+    with pytest.raises(urllib.error.URLError):
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind(("127.0.0.1", port))  # raises if anything still listens there
