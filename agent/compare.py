@@ -69,8 +69,9 @@ class FixedPolicy:
 
     continuous = True
 
-    def __init__(self, act: Callable[[np.ndarray], np.ndarray], reward_dim: int, low: np.ndarray,
-                 high: np.ndarray) -> None:
+    def __init__(
+        self, act: Callable[[np.ndarray], np.ndarray], reward_dim: int, low: np.ndarray, high: np.ndarray
+    ) -> None:
         self._act = act
         self.reward_dim = reward_dim
         self.max_return = np.full(reward_dim, np.inf, dtype=np.float32)
@@ -95,9 +96,11 @@ class MorlPCNPolicy:
 
     def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            out = self.model(torch.as_tensor(observation, dtype=torch.float32),
-                             torch.as_tensor(desired_return, dtype=torch.float32),
-                             torch.as_tensor(desired_horizon, dtype=torch.float32).reshape(-1, 1))
+            out = self.model(
+                torch.as_tensor(observation, dtype=torch.float32),
+                torch.as_tensor(desired_return, dtype=torch.float32),
+                torch.as_tensor(desired_horizon, dtype=torch.float32).reshape(-1, 1),
+            )
         # Its environment clips the action itself; clip here so the fuel terms see what was applied.
         return np.clip(out.numpy(), self.low, self.high)
 
@@ -107,8 +110,14 @@ def evaluate_commands(policy: Any, env: Any, commands: list[tuple[np.ndarray, fl
     points = []
     for desired_return, desired_horizon in commands:
         achieved, length = episode_return(policy, env, desired_return, desired_horizon, seed=0)
-        points.append({"desired_return": [float(x) for x in desired_return], "desired_horizon": float(desired_horizon),
-                       "achieved_return": [float(x) for x in achieved], "length": length})
+        points.append(
+            {
+                "desired_return": [float(x) for x in desired_return],
+                "desired_horizon": float(desired_horizon),
+                "achieved_return": [float(x) for x in achieved],
+                "length": length,
+            }
+        )
     return points
 
 
@@ -152,8 +161,13 @@ def run_pcn(env_id: str, seed: int, steps: int) -> Result:
 
     class CurveCallback(Callback):
         def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list) -> None:
-            curve.append({"step": float(step), "hypervolume": metrics["hypervolume"],
-                          "expected_utility": metrics["expected_utility"]})
+            curve.append(
+                {
+                    "step": float(step),
+                    "hypervolume": metrics["hypervolume"],
+                    "expected_utility": metrics["expected_utility"],
+                }
+            )
 
     trainer = PCNTrainer(config, [CurveCallback()])
     start = time.perf_counter()
@@ -171,22 +185,44 @@ def run_morl_pcn(env_id: str, seed: int, steps: int) -> Result:
     from agent.buffer import non_dominated_mask
 
     preset = preset_config(env_id)  # the same scaling, max return and sizes as this PCN's preset
-    hyper = {"learning_rate": preset.learning_rate, "batch_size": preset.batch_size, "hidden_dim": preset.hidden_dim,
-             "noise": 0.1, "num_er_episodes": preset.num_er_episodes, "num_step_episodes": preset.num_step_episodes,
-             "num_model_updates": preset.num_model_updates, "max_buffer_size": preset.max_buffer_size,
-             "scaling_factor": preset.scaling_factor, "max_return": preset.max_return}
+    hyper = {
+        "learning_rate": preset.learning_rate,
+        "batch_size": preset.batch_size,
+        "hidden_dim": preset.hidden_dim,
+        "noise": 0.1,
+        "num_er_episodes": preset.num_er_episodes,
+        "num_step_episodes": preset.num_step_episodes,
+        "num_model_updates": preset.num_model_updates,
+        "max_buffer_size": preset.max_buffer_size,
+        "scaling_factor": preset.scaling_factor,
+        "max_return": preset.max_return,
+    }
     env, eval_env = mo_gym.make(env_id), mo_gym.make(env_id)
     np.random.seed(seed)  # its continuous noise comes from numpy's global generator
     torch.manual_seed(seed)
-    morl = PCN(env, scaling_factor=np.array(hyper["scaling_factor"]), learning_rate=hyper["learning_rate"],
-               batch_size=hyper["batch_size"], hidden_dim=hyper["hidden_dim"], noise=hyper["noise"], log=False,
-               seed=seed, device="cpu")
+    morl = PCN(
+        env,
+        scaling_factor=np.array(hyper["scaling_factor"]),
+        learning_rate=hyper["learning_rate"],
+        batch_size=hyper["batch_size"],
+        hidden_dim=hyper["hidden_dim"],
+        noise=hyper["noise"],
+        log=False,
+        seed=seed,
+        device="cpu",
+    )
     start = time.perf_counter()
     with _contained():
-        morl.train(total_timesteps=steps, eval_env=eval_env, ref_point=envs.REF_POINTS[env_id],
-                   num_er_episodes=hyper["num_er_episodes"], num_step_episodes=hyper["num_step_episodes"],
-                   num_model_updates=hyper["num_model_updates"], max_return=np.array(hyper["max_return"]),
-                   max_buffer_size=hyper["max_buffer_size"])
+        morl.train(
+            total_timesteps=steps,
+            eval_env=eval_env,
+            ref_point=envs.REF_POINTS[env_id],
+            num_er_episodes=hyper["num_er_episodes"],
+            num_step_episodes=hyper["num_step_episodes"],
+            num_model_updates=hyper["num_model_updates"],
+            max_return=np.array(hyper["max_return"]),
+            max_buffer_size=hyper["max_buffer_size"],
+        )
     elapsed = time.perf_counter() - start
     # Its commands, chosen by our rule: the distinct non-dominated returns of its buffer.
     returns = np.array([e[2][0].reward for e in morl.experience_replay], dtype=np.float64)
@@ -204,8 +240,21 @@ def run_morl_pcn(env_id: str, seed: int, steps: int) -> Result:
     return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper)
 
 
-CAPQL_HYPER = {"learning_rate": 3e-4, "batch_size": 128, "net_arch": [256, 256], "buffer_size": 1_000_000,
-               "learning_starts": 1000, "gamma": 0.99}
+CAPQL_HYPER = {
+    "learning_rate": 3e-4,
+    "batch_size": 128,
+    "net_arch": [256, 256],
+    "buffer_size": 1_000_000,
+    "learning_starts": 1000,
+    "gamma": 0.99,
+}
+
+
+def _capql_actor(capql: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    def act(observation: np.ndarray) -> np.ndarray:
+        return np.asarray(capql.eval(observation, weight))
+
+    return act
 
 
 def run_capql(env_id: str, seed: int, steps: int) -> Result:
@@ -221,8 +270,10 @@ def run_capql(env_id: str, seed: int, steps: int) -> Result:
     weights = equally_spaced_weights(capql.reward_dim, NUM_EVAL_WEIGHTS)
 
     def front() -> list[dict[str, Any]]:
-        policies = [({"weight": [float(x) for x in w]},
-                     FixedPolicy(lambda obs, w=w: capql.eval(obs, w), capql.reward_dim, low, high)) for w in weights]
+        policies = [
+            ({"weight": [float(x) for x in w]}, FixedPolicy(_capql_actor(capql, w), capql.reward_dim, low, high))
+            for w in weights
+        ]
         return evaluate_fixed(policies, eval_env)
 
     curve, elapsed = [], 0.0
@@ -230,8 +281,11 @@ def run_capql(env_id: str, seed: int, steps: int) -> Result:
     with _contained():
         while capql.global_step < steps:  # train() resumes where it stopped: chunks leave time to evaluate
             start = time.perf_counter()
-            capql.train(total_timesteps=min(chunk, steps - capql.global_step), eval_env=eval_env,
-                        ref_point=envs.REF_POINTS[env_id])
+            capql.train(
+                total_timesteps=min(chunk, steps - capql.global_step),
+                eval_env=eval_env,
+                ref_point=envs.REF_POINTS[env_id],
+            )
             elapsed += time.perf_counter() - start
             curve.append(_curve_entry(capql.global_step, front(), env_id))
     return Result(front(), int(capql.global_step), elapsed, dict(CAPQL_HYPER), curve)
@@ -242,9 +296,16 @@ def pgmorl_hyper(steps: int) -> dict[str, Any]:
     warm-up and one evolutionary phase; these sizes make that fit the budget."""
     per_iteration = 256 * 4 * 6
     iterations = max(steps // per_iteration, 2)
-    return {"num_envs": 4, "pop_size": 6, "steps_per_iteration": 256, "warmup_iterations": iterations // 2,
-            "evolutionary_iterations": max(iterations - iterations // 2, 1), "learning_rate": 3e-4, "gamma": 0.995,
-            "net_arch": [64, 64]}
+    return {
+        "num_envs": 4,
+        "pop_size": 6,
+        "steps_per_iteration": 256,
+        "warmup_iterations": iterations // 2,
+        "evolutionary_iterations": max(iterations - iterations // 2, 1),
+        "learning_rate": 3e-4,
+        "gamma": 0.995,
+        "net_arch": [64, 64],
+    }
 
 
 def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
@@ -252,7 +313,7 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
     from morl_baselines.multi_policy.pgmorl.pgmorl import PGMORL
 
     eval_env = mo_gym.make(env_id)
-    reward_dim = int(eval_env.unwrapped.reward_space.shape[0])
+    reward_dim = int(eval_env.unwrapped.reward_space.shape[0])  # type: ignore[attr-defined]
     if reward_dim != 2:
         raise ValueError(f"morl-baselines' PGMORL supports two objectives; {env_id} has {reward_dim}")
     hyper = pgmorl_hyper(steps)
@@ -266,6 +327,7 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
     low, high = _bounds(eval_env)
     policies = []
     for k, member in enumerate(pgmorl.archive.individuals):
+
         def act(obs: np.ndarray, member: Any = member) -> np.ndarray:
             return member.networks.actor_mean(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
 
@@ -275,7 +337,10 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
 
 
 RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
-    "pcn": run_pcn, "morl-pcn": run_morl_pcn, "capql": run_capql, "pgmorl": run_pgmorl,
+    "pcn": run_pcn,
+    "morl-pcn": run_morl_pcn,
+    "capql": run_capql,
+    "pgmorl": run_pgmorl,
 }
 
 
@@ -293,16 +358,26 @@ def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, comma
     result = RUNNERS[algorithm](env_id, seed, steps)
     achieved = np.array([p["achieved_return"] for p in result.points], dtype=np.float64)
     reward_dim = len(envs.REF_POINTS[env_id])
-    metrics = indicators(achieved.reshape(-1, reward_dim), envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS,
-                         envs.known_front(env_id))
+    metrics = indicators(
+        achieved.reshape(-1, reward_dim), envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS, envs.known_front(env_id)
+    )
     payload = {
-        "format_version": RESULT_FORMAT_VERSION, "algorithm": algorithm, "env": env_id, "seed": seed,
-        "budget": steps, "steps": result.steps, "train_seconds": result.train_seconds,
+        "format_version": RESULT_FORMAT_VERSION,
+        "algorithm": algorithm,
+        "env": env_id,
+        "seed": seed,
+        "budget": steps,
+        "steps": result.steps,
+        "train_seconds": result.train_seconds,
         "steps_per_second": result.steps / max(result.train_seconds, 1e-9),
         "metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
-        "ref_point": [float(x) for x in envs.REF_POINTS[env_id]], "num_eval_weights": NUM_EVAL_WEIGHTS,
-        "points": result.points, "curve": result.curve, "hyperparameters": result.hyperparameters,
-        "command": command, "versions": {n: metadata.version(n) for n in ("pcn-explorer", "morl-baselines", "torch")},
+        "ref_point": [float(x) for x in envs.REF_POINTS[env_id]],
+        "num_eval_weights": NUM_EVAL_WEIGHTS,
+        "points": result.points,
+        "curve": result.curve,
+        "hyperparameters": result.hyperparameters,
+        "command": command,
+        "versions": {n: metadata.version(n) for n in ("pcn-explorer", "morl-baselines", "torch")},
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     path = result_path(out, algorithm, env_id, seed)
@@ -347,8 +422,10 @@ def run_compare(args: argparse.Namespace) -> int:
     todo = [job for job in jobs if args.force or not result_path(args.out, *job).exists()]
     sys.stdout.write(f"{len(jobs)} results wanted, {len(jobs) - len(todo)} present, {len(todo)} to run\n")
     for algorithm, env_id, seed in tqdm(todo, unit="run"):
-        command = (f"pcn compare --algorithms {algorithm} --envs {env_id} --seeds {seed} --steps {args.steps} "
-                   f"--out {shlex.quote(str(args.out))}")
+        command = (
+            f"pcn compare --algorithms {algorithm} --envs {env_id} --seeds {seed} --steps {args.steps} "
+            f"--out {shlex.quote(str(args.out))}"
+        )
         started = time.perf_counter()
         path = run_one(algorithm, env_id, seed, args.steps, args.out, command)
         logger.info("%s %s seed %d: %.0f s -> %s", algorithm, env_id, seed, time.perf_counter() - started, path)

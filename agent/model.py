@@ -9,6 +9,7 @@ Scaling factor and bounds are buffers, so they travel with the weights in the ch
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -32,6 +33,10 @@ class ModelSpec:
 
 class PCNModel(nn.Module):
     """Maps (observation, desired return, desired horizon) to an action (continuous) or logits."""
+
+    scaling_factor: torch.Tensor
+    action_scale: torch.Tensor
+    action_bias: torch.Tensor
 
     def __init__(
         self,
@@ -85,6 +90,18 @@ class PCNModel(nn.Module):
         return out.argmax(dim=-1).numpy()
 
 
+class ActingPolicy(Protocol):
+    """What the rollout generator needs of a policy: greedy batched actions for commands."""
+
+    reward_dim: int
+    continuous: bool
+    max_return: np.ndarray
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        """Actions for a batch of observations, each conditioned on its command."""
+        ...
+
+
 class Policy:
     """A trained model plus what a rollout needs to use it: the action bounds and max_return.
 
@@ -102,14 +119,8 @@ class Policy:
         self.max_return = np.asarray(max_return, dtype=np.float32)
         self.action_low = action_low
         self.action_high = action_high
-
-    @property
-    def reward_dim(self) -> int:
-        return self.model.spec.reward_dim
-
-    @property
-    def continuous(self) -> bool:
-        return self.model.spec.continuous
+        self.reward_dim = model.spec.reward_dim
+        self.continuous = model.spec.continuous
 
     def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
         """Greedy batched actions, clipped to the bounds (the unbounded head can leave them)."""

@@ -86,8 +86,11 @@ class PCNTrainer:
         self.continuous = isinstance(action_space, gym.spaces.Box)
         if not self.continuous and not isinstance(action_space, gym.spaces.Discrete):
             raise TypeError(f"unsupported action space {action_space}")
-        self.obs_dim = int(np.prod(obs_space.shape))
-        self.action_dim = int(np.prod(action_space.shape)) if self.continuous else int(action_space.n)  # type: ignore[attr-defined]
+        self.obs_dim = math.prod(obs_space.shape)
+        if isinstance(action_space, gym.spaces.Box):
+            self.action_dim = math.prod(action_space.shape)
+        else:
+            self.action_dim = int(action_space.n)  # type: ignore[attr-defined]
         self.action_low, self.action_high = finite_bounds(action_space)
         tanh_output = config.tanh_output
         if tanh_output is None:
@@ -175,20 +178,21 @@ class PCNTrainer:
         rewards = np.zeros((count, self.reward_dim), np.float32)
         active = np.arange(count)
         t = 0
-        while active.size:
+        while active.size > 0:
             actions = self._actions(
                 observations[active], active, t, conditioned, desired_return[active], desired_horizon[active], ratio
             )
             done = np.zeros(active.size, dtype=bool)
-            for row, i in enumerate(active):
+            for row, env_index in enumerate(active.tolist()):
                 action = actions[row]
-                next_obs, reward, terminated, truncated, _ = envs_[i].step(action if self.continuous else int(action))
-                rewards[i] = reward
-                obs_log[i].append(observations[i].copy())
-                act_log[i].append(action)
-                rew_log[i].append(rewards[i].copy())
+                step = envs_[env_index].step(action if self.continuous else int(action))
+                next_obs, reward, terminated, truncated, _ = step
+                rewards[env_index] = reward
+                obs_log[env_index].append(observations[env_index].copy())
+                act_log[env_index].append(action)
+                rew_log[env_index].append(rewards[env_index].copy())
                 done[row] = terminated or truncated
-                observations[i] = np.asarray(next_obs, dtype=np.float32).ravel()
+                observations[env_index] = np.asarray(next_obs, dtype=np.float32).ravel()
             if conditioned:
                 desired_return[active], desired_horizon[active] = advance_command(
                     desired_return[active], desired_horizon[active], rewards[active], self.max_return

@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from agent.commands import advance_command
-from agent.model import Policy
+from agent.model import ActingPolicy
 
 
 @dataclass
@@ -53,7 +53,7 @@ def validate_command(desired_return: np.ndarray, desired_horizon: float, reward_
 
 
 def rollout(
-    policy: Policy,
+    policy: ActingPolicy,
     env: gym.Env,
     desired_return: np.ndarray,
     desired_horizon: float,
@@ -68,13 +68,13 @@ def rollout(
     """
     validate_command(desired_return, desired_horizon, policy.reward_dim)
     command_return = np.asarray(desired_return, dtype=np.float32).copy()
-    command_horizon = np.float32(desired_horizon)
+    command_horizon = np.array(desired_horizon, dtype=np.float32)
     observation, _ = env.reset(seed=seed)
     accrued = np.zeros(policy.reward_dim, dtype=np.float64)
     t = 0
     while True:
         obs = np.asarray(observation, dtype=np.float32)
-        action = policy.act(obs[None], command_return[None], np.array([command_horizon]))[0]
+        action = policy.act(obs[None], command_return[None], command_horizon.reshape(1))[0]
         env_action = action if policy.continuous else int(action)
         observation, reward, terminated, truncated, _ = env.step(env_action)
         reward = np.asarray(reward, dtype=np.float32)
@@ -100,7 +100,7 @@ def rollout(
 
 
 def episode_return(
-    policy: Policy, env: gym.Env, desired_return: np.ndarray, desired_horizon: float, seed: int | None = None
+    policy: ActingPolicy, env: gym.Env, desired_return: np.ndarray, desired_horizon: float, seed: int | None = None
 ) -> tuple[np.ndarray, int]:
     """Run a whole rollout and return (achieved return, length)."""
     accrued = np.zeros(policy.reward_dim)
