@@ -8,6 +8,8 @@ from pathlib import Path
 
 from agent.store import DEFAULT_STORE
 
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
 
 def register_serve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -21,6 +23,16 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoints", type=Path, default=Path("checkpoints"), help="folder of checkpoint folders")
     p.add_argument("--store", type=Path, default=DEFAULT_STORE, help="run store to read runs from")
     p.add_argument("--token", help="bearer token required on mutating endpoints and the websocket")
+    p.add_argument(
+        "--baselines",
+        type=Path,
+        default=REPO_ROOT / "docs" / "results" / "data",
+        help="folder of `pcn compare` results shown as baseline fronts",
+    )
+    limits = p.add_argument_group("limits")
+    limits.add_argument("--max-rollouts", type=int, default=4, help="rollouts at once (past it: busy)")
+    limits.add_argument("--max-training-runs", type=int, default=2, help="training runs started here at once")
+    limits.add_argument("--max-horizon", type=int, default=2000, help="largest desired horizon a command may ask")
     p.set_defaults(handler=run_serve)
 
 
@@ -32,11 +44,22 @@ def run_serve(args: argparse.Namespace) -> int:
     from server.settings import InsecureBindingError, Settings
 
     try:
-        settings = Settings(host=args.host, port=args.port, checkpoints_dir=args.checkpoints,
-                            store_path=args.store, token=args.token)
+        settings = Settings(
+            host=args.host,
+            port=args.port,
+            checkpoints_dir=args.checkpoints,
+            store_path=args.store,
+            token=args.token,
+            baselines_dir=args.baselines,
+            max_concurrent_rollouts=args.max_rollouts,
+            max_training_runs=args.max_training_runs,
+            max_horizon=args.max_horizon,
+        )
         settings.check_binding()
     except (InsecureBindingError, ValidationError) as exc:
         sys.stderr.write(f"pcn serve: error: {exc}\n")
         return 2
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+    # No per-message deflate: the messages are small JSON or JPEG, and compressing each one cost
+    # more server time than it saves on a local connection.
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info", ws_per_message_deflate=False)
     return 0

@@ -1,0 +1,214 @@
+"""The rollout websocket's wire protocol: every message, defined once.
+
+Each message is a JSON text frame with a `type` tag. The client sends `start` and `stop`; the
+server sends `hello` on connect, then `step` (and `frame`) messages and one `done` per rollout,
+and `error` whenever something is wrong (the connection stays open and usable).
+
+- `start` begins a rollout of a checkpoint for a command. A `start` while a rollout is running
+  stops that one first: its `done` (reason "stopped") arrives before the new rollout's first step.
+- `stop` ends the running rollout within one environment step; its `done` follows. A `stop` with
+  nothing running is ignored.
+- Frames are JPEG, base64-encoded in a JSON `frame` message (one `<img src="data:...">` away from
+  the screen), sent after the `step` of the same `t`, every `frame_every`-th step and at most
+  `frame_fps` times a second; the last step's frame is always sent.
+
+The frontend mirrors this module in frontend/protocol.js; `describe_protocol()` (printed by
+`python -m server.protocol`) is what tests/server/test_protocol_sync.py compares it against.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from server.jsonsafe import CommandValue, Horizon, JsonFloat
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 64 * 1024
+
+ErrorCode = Literal[
+    "bad_json",  # the frame is not a JSON object (or not text)
+    "unknown_type",  # missing or unknown `type`
+    "invalid_message",  # a known type with missing or malformed fields
+    "invalid_command",  # the command does not fit the checkpoint or the server's limits
+    "unauthorized",  # missing or wrong token
+    "not_found",  # no checkpoint with that id
+    "broken_checkpoint",  # the checkpoint exists but cannot be loaded
+    "busy",  # every rollout slot is taken; try again shortly
+    "rollout_failed",  # the environment or policy raised during the rollout
+]
+DoneReason = Literal["terminated", "truncated", "stopped"]
+
+
+class _Message(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ----------------------------------------------------------------------------- client -> server
+class StartMessage(_Message):
+    """Roll out a checkpoint's policy conditioned on (desired_return, desired_horizon)."""
+
+    type: Literal["start"] = "start"
+    checkpoint: str = Field(min_length=1, max_length=200, description="registry id of the checkpoint")
+    desired_return: list[CommandValue] = Field(min_length=1, max_length=64)
+    desired_horizon: Horizon
+    seed: int | None = Field(default=0, ge=0, le=2**31 - 1, description="environment seed (null: random)")
+    frames: bool = Field(default=False, description="send JPEG frames of the env's render")
+    frame_every: int = Field(default=1, ge=1, le=10_000, description="send a frame every n-th step")
+    frame_fps: float | None = Field(default=None, gt=0, le=1000, description="at most this many frames a second")
+    fps: float | None = Field(
+        default=None,
+        gt=0,
+        le=10_000,
+        description="pace the stream at most this many steps a second (null: as fast as the environment runs)",
+    )
+
+
+class StopMessage(_Message):
+    """End the running rollout (its `done` message follows)."""
+
+    type: Literal["stop"] = "stop"
+
+
+ClientMessage = Annotated[StartMessage | StopMessage, Field(discriminator="type")]
+
+
+# ----------------------------------------------------------------------------- server -> client
+class HelloMessage(_Message):
+    """Sent once on connect: the protocol version and the limits commands must respect."""
+
+    type: Literal["hello"] = "hello"
+    protocol_version: int = PROTOCOL_VERSION
+    server_version: str
+    max_horizon: int
+    max_rollout_steps: int
+
+
+class StepMessage(_Message):
+    """One environment step: what the policy saw and did, and the command left after it."""
+
+    type: Literal["step"] = "step"
+    t: int = Field(description="0-based step index")
+    observation: list[JsonFloat]
+    action: list[JsonFloat]
+    reward: list[JsonFloat]
+    accrued_return: list[JsonFloat] = Field(description="sum of rewards up to and including this step")
+    desired_return: list[JsonFloat] = Field(description="the remaining desired return after this step")
+    desired_horizon: JsonFloat = Field(description="the remaining desired horizon after this step")
+    terminated: bool
+    truncated: bool
+
+
+class FrameMessage(_Message):
+    """The env's render after step `t`, as a base64 JPEG."""
+
+    type: Literal["frame"] = "frame"
+    t: int
+    mime: Literal["image/jpeg"] = "image/jpeg"
+    width: int
+    height: int
+    data: str = Field(description="base64 of the JPEG bytes")
+
+
+class DoneMessage(_Message):
+    """The rollout ended: what was asked for against what was achieved."""
+
+    type: Literal["done"] = "done"
+    checkpoint: str
+    seed: int | None
+    desired_return: list[JsonFloat] = Field(description="the command as started")
+    desired_horizon: int
+    achieved_return: list[JsonFloat]
+    length: int = Field(description="environment steps taken")
+    reason: DoneReason
+
+
+class ErrorMessage(_Message):
+    """Something was wrong; the connection stays open (except after `unauthorized`)."""
+
+    type: Literal["error"] = "error"
+    code: ErrorCode
+    message: str
+
+
+ServerMessage = Annotated[
+    HelloMessage | StepMessage | FrameMessage | DoneMessage | ErrorMessage, Field(discriminator="type")
+]
+
+CLIENT_MESSAGES: tuple[type[_Message], ...] = (StartMessage, StopMessage)
+SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepMessage, FrameMessage, DoneMessage, ErrorMessage)
+_client_adapter: TypeAdapter[StartMessage | StopMessage] = TypeAdapter(ClientMessage)
+
+
+class ProtocolError(ValueError):
+    """A client message that cannot be acted on, with the error code to answer it with."""
+
+    def __init__(self, code: ErrorCode, message: str) -> None:
+        super().__init__(message)
+        self.code: ErrorCode = code
+        self.message = message
+
+
+def _describe_validation(exc: ValidationError) -> str:
+    parts = []
+    for error in exc.errors()[:3]:
+        loc = error["loc"][1:]  # the first element is the union's tag, already named by the caller
+        field = ".".join(str(part) for part in loc) or "message"
+        parts.append(f"{field}: {error['msg']}")
+    more = f" (and {exc.error_count() - 3} more)" if exc.error_count() > 3 else ""
+    return "; ".join(parts) + more
+
+
+def parse_client_message(raw: str) -> StartMessage | StopMessage:
+    """Parse one text frame from a client, raising ProtocolError with the right code."""
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise ProtocolError("bad_json", f"message is {len(raw)} bytes; at most {MAX_MESSAGE_BYTES} allowed")
+    try:
+        data = json.loads(raw)
+    except (ValueError, RecursionError) as exc:  # ValueError: also ints past Python's digit limit
+        raise ProtocolError("bad_json", f"not valid JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ProtocolError("bad_json", f"expected a JSON object, got {type(data).__name__}")
+    known = [model.model_fields["type"].default for model in CLIENT_MESSAGES]
+    if data.get("type") not in known:
+        raise ProtocolError("unknown_type", f"unknown message type {data.get('type')!r}; expected one of {known}")
+    try:
+        return _client_adapter.validate_python(data)
+    except ValidationError as exc:
+        raise ProtocolError("invalid_message", f"{data['type']}: {_describe_validation(exc)}") from None
+
+
+def _fields(model: type[BaseModel]) -> list[str]:
+    return [name for name in model.model_fields if name != "type"]
+
+
+def describe_protocol() -> dict[str, Any]:
+    """Version and field names of every message: what the frontend's mirror must match."""
+    return {
+        "version": PROTOCOL_VERSION,
+        "client": {model.model_fields["type"].default: _fields(model) for model in CLIENT_MESSAGES},
+        "server": {model.model_fields["type"].default: _fields(model) for model in SERVER_MESSAGES},
+    }
+
+
+def protocol_json_schema() -> dict[str, Any]:
+    """The JSON schema of both message unions (for generating or checking client types)."""
+    return {
+        "version": PROTOCOL_VERSION,
+        "client": TypeAdapter(ClientMessage).json_schema(),
+        "server": TypeAdapter(ServerMessage).json_schema(),
+    }
+
+
+def main(argv: list[str]) -> int:
+    """`python -m server.protocol [--schema]`: print the protocol description (or full schema)."""
+    document = protocol_json_schema() if "--schema" in argv else describe_protocol()
+    sys.stdout.write(json.dumps(document, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,141 @@
+"""Running conditioned rollouts for the server: off the event loop, bounded, stoppable.
+
+Every rollout goes through `agent.rollout.rollout` (the generator evaluation uses too), in a
+worker thread of the runner's own pool, with a fresh environment each. The number at once is
+bounded by `max_concurrent_rollouts`: past it, `RolloutBusyError` (HTTP 429, websocket "busy") rather
+than a queue, so a client learns at once that it has to wait. A slot is freed when its thread
+has finished and closed its environment, which a stop request or a disconnect triggers within
+one environment step.
+
+A streamed rollout (server/streaming.py) hands its messages, already serialised, to a
+`MessageChannel`, which lets the thread run a bounded number of messages ahead of the socket, so a
+slow client slows its own rollout instead of filling the server's memory.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+import torch
+
+from agent.checkpoint import Checkpoint
+from agent.rollout import rollout
+from server.commands import Command
+from server.protocol import StartMessage
+from server.streaming import FrameOptions, MessageChannel, stream_rollout
+
+logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+
+class RolloutBusyError(RuntimeError):
+    """Every rollout slot is taken."""
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    seed: int | None
+    achieved_return: np.ndarray
+    length: int
+
+
+class RolloutRunner:
+    """A fixed pool of rollout threads and the slots that bound them."""
+
+    def __init__(self, capacity: int, max_steps: int, frames: FrameOptions, torch_threads: int = 1) -> None:
+        self.capacity = capacity
+        self.max_steps = max_steps
+        self.frames = frames
+        # torch's thread count is set per thread: a pool thread must not fall back to one per core.
+        self._executor = ThreadPoolExecutor(
+            max_workers=capacity,
+            thread_name_prefix="rollout",
+            initializer=torch.set_num_threads,
+            initargs=(torch_threads,),
+        )
+        self._lock = threading.Lock()
+        self._active = 0
+
+    @property
+    def active(self) -> int:
+        with self._lock:
+            return self._active
+
+    def _acquire(self) -> None:
+        with self._lock:
+            if self._active >= self.capacity:
+                raise RolloutBusyError(f"all {self.capacity} rollout slots are in use; try again shortly")
+            self._active += 1
+
+    def _release(self) -> None:
+        with self._lock:
+            self._active -= 1
+
+    def _submit(self, work: Callable[..., T], *args: Any) -> Future[T]:
+        """Take a slot (or raise RolloutBusyError) and run `work` in the pool; the slot is freed when it returns."""
+        self._acquire()
+
+        def guarded() -> T:
+            try:
+                return work(*args)
+            finally:
+                self._release()
+
+        try:
+            return self._executor.submit(guarded)
+        except RuntimeError:  # the pool is shut down
+            self._release()
+            raise RolloutBusyError("the server is shutting down") from None
+
+    async def episodes(
+        self, checkpoint: Checkpoint, command: Command, seed: int | None, count: int
+    ) -> list[EpisodeResult]:
+        """Run `count` episodes with seeds seed, seed + 1, ... (as `pcn eval` does)."""
+        future = self._submit(run_episodes, checkpoint, command, seed, count, self.max_steps)
+        return await asyncio.wrap_future(future)
+
+    def stream(
+        self,
+        checkpoint: Checkpoint,
+        command: Command,
+        start: StartMessage,
+        channel: MessageChannel,
+        stop: threading.Event,
+    ) -> Future[None]:
+        """Start streaming one rollout into `channel`; raises RolloutBusyError. `stop` ends it."""
+        return self._submit(stream_rollout, checkpoint, command, start, channel, stop, self.max_steps, self.frames)
+
+    def shutdown(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+
+def run_episodes(
+    checkpoint: Checkpoint, command: Command, seed: int | None, count: int, max_steps: int
+) -> list[EpisodeResult]:
+    env = checkpoint.make_env()
+    results = []
+    try:
+        for k in range(count):
+            episode_seed = None if seed is None else seed + k
+            achieved, length = np.zeros(checkpoint.policy.reward_dim), 0
+            for record in rollout(
+                checkpoint.policy,
+                env,
+                command.desired_return,
+                command.desired_horizon,
+                seed=episode_seed,
+                max_steps=max_steps,
+            ):
+                achieved, length = record.accrued_return, record.t + 1
+            results.append(EpisodeResult(episode_seed, achieved, length))
+    finally:
+        env.close()
+    return results

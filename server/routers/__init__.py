@@ -1,0 +1,1 @@
+"""One router per resource: checkpoints, fronts, baselines, rollouts, runs (and system: health)."""
