@@ -1,0 +1,259 @@
+// The episode panel: live video, the command counting down, return and action charts, and a
+// player (play, pause, scrub) once the episode is done.
+
+import { draw, episodeActions, episodeReturns } from "./plots.js";
+import { $, actionNames, el, fmt } from "./ui.js";
+
+const CHART_INTERVAL_MS = 80; // redraw the charts at most ~12 times a second while streaming
+
+export class EpisodeView {
+  constructor() {
+    this.names = [];
+    this.actionLabels = [];
+    this.bounds = null;
+    this.reset();
+    this.playTimer = null;
+    this.rendering = false;
+    this.lastChart = 0;
+    this.chartTimer = null;
+    $("#scrub").addEventListener("input", (event) => {
+      this.pause();
+      this.showAt(Number(event.target.value));
+    });
+    $("#play-button").addEventListener("click", () => (this.playTimer ? this.pause() : this.play()));
+  }
+
+  reset() {
+    this.steps = [];
+    this.frames = [];
+    this.desired = [];
+    this.horizon = 1;
+    this.fps = 10;
+    this.live = false;
+    this.finished = false;
+    this.cursor = null;
+  }
+
+  configure({ names, envId, action }) {
+    this.pause();
+    this.names = names;
+    // Two objectives side by side; more in rows of two, which need more height to stay readable.
+    $("#returns-plot").classList.toggle("plot-returns-tall", names.length > 2);
+    const dims = action?.shape?.[0] ?? 1;
+    this.actionLabels = actionNames(envId, dims);
+    const finite = (values) => Array.isArray(values) && values.every((v) => v !== null && Number.isFinite(v));
+    this.bounds = action && finite(action.low) && finite(action.high) ? { low: action.low, high: action.high } : null;
+    this.reset();
+    $("#episode-idle").hidden = false;
+    $("#episode-body").hidden = true;
+    this.setStatus("idle", "Not started");
+    $("#episode-hint").textContent = "Run a command to watch the policy act on it, step by step.";
+    this.showFrame(null);
+    this.updatePlayer();
+    this.renderScoreboard(-1);
+    for (const id of ["#returns-plot", "#actions-plot"]) Plotly.purge($(id));
+  }
+
+  start({ desired, horizon, fps }) {
+    this.pause();
+    this.reset();
+    this.desired = desired;
+    this.horizon = horizon;
+    this.fps = fps ?? 30;
+    this.live = true;
+    $("#episode-idle").hidden = true;
+    $("#episode-body").hidden = false;
+    $("#episode-hint").textContent = "The policy is acting now: watch the return it collects close in on what you asked for.";
+    this.showFrame(null, "Waiting for the first frame…");
+    this.updatePlayer();
+    this.renderScoreboard(-1);
+    this.drawCharts(true);
+  }
+
+  step(message) {
+    this.steps.push(message);
+    this.setStatus("running", `Step ${message.t + 1} of ${this.horizon} asked`);
+    this.schedule();
+  }
+
+  frame(message) {
+    this.frames.push({ t: message.t, src: `data:${message.mime};base64,${message.data}`, width: message.width, height: message.height });
+    if (this.live) this.pendingFrame = this.frames[this.frames.length - 1];
+    this.schedule();
+  }
+
+  done(message) {
+    this.live = false;
+    this.finished = true;
+    const reasons = { terminated: "Finished", truncated: "Time limit reached", stopped: "Stopped" };
+    this.setStatus(message.reason === "stopped" ? "stopped" : "done", `${reasons[message.reason]} after ${message.length} step${message.length === 1 ? "" : "s"}`);
+    $("#episode-hint").textContent = this.frames.length
+      ? "Press play or drag the slider to replay the episode; the charts follow."
+      : "Drag the slider to step through the episode; the charts follow.";
+    this.cursor = null;
+    this.updatePlayer();
+    this.showAt(this.steps.length - 1, { fromDone: true });
+  }
+
+  setStatus(kind, text) {
+    const badge = $("#episode-status");
+    badge.dataset.state = kind;
+    badge.textContent = text;
+  }
+
+  // ------------------------------------------------------------------ drawing
+  schedule() {
+    if (this.rendering) return;
+    this.rendering = true;
+    requestAnimationFrame(() => {
+      this.rendering = false;
+      if (this.pendingFrame) {
+        this.showFrame(this.pendingFrame);
+        this.pendingFrame = null;
+      }
+      this.renderScoreboard(this.steps.length - 1);
+      const now = performance.now();
+      if (now - this.lastChart >= CHART_INTERVAL_MS) this.drawCharts();
+      else {
+        clearTimeout(this.chartTimer);
+        this.chartTimer = setTimeout(() => this.drawCharts(), CHART_INTERVAL_MS);
+      }
+    });
+  }
+
+  drawCharts(resetZoom = false) {
+    this.lastChart = performance.now();
+    if ($("#episode-body").hidden) return;
+    const revision = resetZoom ? `r${Math.random()}` : this.revision ?? "r0";
+    this.revision = revision;
+    const names = this.names;
+    if (!names.length) return;
+    const desired = this.desired.length ? this.desired : names.map(() => 0);
+    const returns = episodeReturns(names, { desired, horizon: this.horizon, steps: this.steps, cursor: this.cursor, uirevision: revision });
+    const actions = episodeActions(this.actionLabels, { steps: this.steps, bounds: this.bounds, horizon: this.horizon, cursor: this.cursor === null ? null : this.cursor - 1, uirevision: revision });
+    draw($("#returns-plot"), returns);
+    draw($("#actions-plot"), actions);
+    $("#returns-plot").dataset.points = String(this.steps.length);
+  }
+
+  renderScoreboard(index) {
+    const body = $("#scoreboard tbody");
+    const step = index >= 0 ? this.steps[index] : null;
+    const desired = this.desired;
+    const rows = this.names.map((name, k) =>
+      el(
+        "tr",
+        {},
+        el("th", { scope: "row" }, name),
+        el("td", {}, desired.length ? fmt(desired[k], 4) : "—"),
+        el("td", {}, step ? fmt(step.accrued_return[k], 4) : desired.length ? "0" : "—"),
+        el("td", { class: "countdown" }, step ? fmt(step.desired_return[k], 4) : desired.length ? fmt(desired[k], 4) : "—"),
+      ),
+    );
+    const taken = step ? step.t + 1 : 0;
+    rows.push(
+      el(
+        "tr",
+        { class: "steps-row" },
+        el("th", { scope: "row" }, "steps"),
+        el("td", {}, desired.length ? fmt(this.horizon) : "—"),
+        el("td", {}, desired.length ? fmt(taken) : "—"),
+        el("td", { class: "countdown" }, step ? fmt(step.desired_horizon) : desired.length ? fmt(this.horizon) : "—"),
+      ),
+    );
+    body.replaceChildren(...rows);
+    const last = $("#last-step");
+    if (!step) {
+      last.replaceChildren();
+      return;
+    }
+    const parts = (labels, values) => labels.map((label, k) => `${label} ${fmt(values[k])}`).join(", ");
+    last.replaceChildren(
+      el("b", {}, `Step ${step.t + 1}: `),
+      `reward ${parts(this.names, step.reward)}; action ${parts(this.actionLabels, step.action)}`,
+      step.terminated ? " · the episode ended here" : step.truncated ? " · the time limit ended it here" : "",
+    );
+  }
+
+  showFrame(frame, placeholder = "The video appears here") {
+    const image = $("#frame");
+    const box = $("#frame-placeholder");
+    if (!frame) {
+      image.hidden = true;
+      image.removeAttribute("src");
+      box.hidden = false;
+      box.textContent = $("#video")?.checked === false && this.live ? "Video is off for this episode" : placeholder;
+      return;
+    }
+    if (image.getAttribute("src") !== frame.src) image.src = frame.src;
+    image.dataset.t = String(frame.t);
+    image.hidden = false;
+    box.hidden = true;
+  }
+
+  /** The frame shown at step index `index`: the last one rendered at or before it. */
+  frameAt(index) {
+    let found = null;
+    for (const frame of this.frames) {
+      if (frame.t <= index) found = frame;
+      else break;
+    }
+    return found ?? this.frames[0] ?? null;
+  }
+
+  showAt(index, { fromDone = false } = {}) {
+    if (!this.steps.length) {
+      this.updatePlayer();
+      return;
+    }
+    const clamped = Math.max(0, Math.min(this.steps.length - 1, index));
+    const last = clamped === this.steps.length - 1;
+    this.cursor = fromDone || last ? null : clamped + 1;
+    $("#scrub").value = String(clamped);
+    $("#scrub-label").textContent = `step ${clamped + 1} of ${this.steps.length}`;
+    this.showFrame(this.frameAt(clamped), this.frames.length ? undefined : "No video for this episode");
+    this.renderScoreboard(clamped);
+    this.drawCharts();
+  }
+
+  updatePlayer() {
+    const ready = this.finished && this.steps.length > 0;
+    const scrub = $("#scrub");
+    scrub.disabled = !ready;
+    scrub.max = String(Math.max(0, this.steps.length - 1));
+    $("#play-button").disabled = !ready;
+    if (!ready) {
+      scrub.value = "0";
+      $("#scrub-label").textContent = this.live ? "live" : `step 0 of ${this.steps.length}`;
+    }
+  }
+
+  play() {
+    if (!this.finished || !this.steps.length) return;
+    let index = Number($("#scrub").value);
+    if (index >= this.steps.length - 1) index = 0;
+    const interval = 1000 / Math.min(30, this.fps ?? 30);
+    $("#play-button").textContent = "❚❚";
+    $("#play-button").setAttribute("aria-label", "Pause");
+    this.showAt(index);
+    this.playTimer = setInterval(() => {
+      index += 1;
+      if (index >= this.steps.length) {
+        this.pause();
+        this.showAt(this.steps.length - 1, { fromDone: true });
+        return;
+      }
+      this.showAt(index);
+    }, interval);
+  }
+
+  pause() {
+    clearInterval(this.playTimer);
+    this.playTimer = null;
+    const button = $("#play-button");
+    if (button) {
+      button.textContent = "▶";
+      button.setAttribute("aria-label", "Play");
+    }
+  }
+}

@@ -1,0 +1,675 @@
+// The Explore page: pick a checkpoint, see its front, ask for a trade-off, watch the episode.
+
+import { ApiError, getJSON, paths, setToken, token } from "./api.js";
+import { History } from "./history.js";
+import { COLORS, draw, front2D, front3D, parallel, projections, scatterMatrix } from "./plots.js";
+import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
+import { EpisodeView } from "./episode.js";
+import { $, banner, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader } from "./ui.js";
+
+const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
+const MAX_SEED = 2 ** 31 - 1;
+const BUSY_RETRIES = 3;
+
+const state = {
+  checkpoints: [],
+  summary: null, // the selected checkpoint's listing entry
+  detail: null, // its full metadata (action bounds)
+  front: null, // {id, names, points, known}
+  query: null, // the current or last command: {checkpoint, desired_return, desired_horizon, seed, achieved_return, length, reason}
+  pending: null, // the command being started (kept for a busy retry)
+  superseded: 0, // rollouts replaced by a newer start whose "done" is still to come
+  busyRetries: 0,
+  touched: false, // validate as the user types only after the first submit or edit
+  maxHorizon: 2000,
+};
+
+const client = new RolloutClient({ url: defaultSocketUrl(token()) });
+const queries = new History();
+let episode;
+
+// ----------------------------------------------------------------------------- start-up
+async function main() {
+  renderHeader("explore");
+  episode = new EpisodeView();
+  wireForm();
+  wireClient();
+  queries.onRerun = (entry) => rerun(entry);
+  queries.render();
+  client.connect();
+  await loadCheckpoints();
+}
+
+async function loadCheckpoints() {
+  const select = $("#checkpoint-select");
+  try {
+    state.checkpoints = await getJSON(paths.checkpoints());
+  } catch (error) {
+    banner.show("checkpoints", "error", `Could not list the checkpoints: ${error.message}`, [{ label: "Try again", onClick: loadCheckpoints }]);
+    return;
+  }
+  banner.clear("checkpoints");
+  const usable = state.checkpoints.filter((c) => c.status === "ok");
+  select.replaceChildren(...state.checkpoints.map((c) => el("option", { value: c.id, disabled: c.status !== "ok" }, checkpointLabel(c))));
+  select.disabled = usable.length === 0;
+  if (!usable.length) {
+    select.replaceChildren(el("option", {}, "No checkpoints on this server"));
+    banner.show("checkpoints", "warn", "The server has no usable checkpoints. Train one with `pcn train --out checkpoints/<name>` (or start a run on the Monitor page), then reload.");
+    return;
+  }
+  const params = new URLSearchParams(location.search);
+  const wanted = params.get("checkpoint");
+  const chosen = usable.find((c) => c.id === wanted) ?? usable[0];
+  if (wanted && chosen.id !== wanted) banner.show("url", "warn", `The link asks for checkpoint “${wanted}”, which this server does not have; showing “${chosen.id}” instead.`);
+  select.value = chosen.id;
+  await selectCheckpoint(chosen.id);
+  const command = commandFromUrl(params);
+  if (command && chosen.id === wanted) {
+    fillForm(command);
+    run(command);
+  }
+}
+
+function commandFromUrl(params) {
+  if (!params.has("return") || !params.has("horizon")) return null;
+  const speed = params.get("speed");
+  if (speed && (speed === "auto" || speed in SPEEDS)) $("#speed").value = speed;
+  return {
+    desired_return: params.get("return").split(",").map((v) => v.trim()),
+    desired_horizon: params.get("horizon"),
+    seed: params.has("seed") ? params.get("seed") : "0",
+    raw: true,
+  };
+}
+
+// ----------------------------------------------------------------------------- the checkpoint
+async function selectCheckpoint(id) {
+  const summary = state.checkpoints.find((c) => c.id === id);
+  state.summary = summary;
+  state.query = null;
+  try {
+    const [detail, front] = await Promise.all([getJSON(paths.checkpoint(id)), getJSON(paths.front(id))]);
+    state.detail = detail;
+    state.front = { id, names: front.objective_names, points: front.points, known: front.true_front, refPoint: front.ref_point };
+  } catch (error) {
+    banner.show("checkpoint", "error", `Could not load checkpoint “${id}”: ${error.message}`);
+    return;
+  }
+  banner.clear("checkpoint");
+  if (state.detail.status !== "ok") banner.show("checkpoint", "error", `Checkpoint “${id}” cannot be rolled out: ${state.detail.error}`);
+  renderFacts();
+  buildReturnFields();
+  episode.configure({ names: state.front.names, envId: summary.env_id, action: state.detail.spaces?.action ?? null });
+  $("#result").hidden = true;
+  drawFront();
+}
+
+function renderFacts() {
+  const { summary, front } = state;
+  const metrics = summary.metrics ?? {};
+  const facts = [
+    ["Task", envName(summary.env_id)],
+    ["Objectives", front.names.join(", ")],
+    ["Trained for", fmtSteps(summary.steps)],
+    ["Front", `${front.points.length} point${front.points.length === 1 ? "" : "s"}`],
+  ];
+  if (metrics.hypervolume !== undefined) facts.push(["Hypervolume", fmt(metrics.hypervolume)]);
+  if (metrics.hypervolume_ratio !== undefined && metrics.hypervolume_ratio !== null) facts.push(["Vs. best possible", `${Math.round(metrics.hypervolume_ratio * 100)}% of its hypervolume`]);
+  $("#checkpoint-facts").replaceChildren(...facts.flatMap(([term, value]) => [el("div", { class: "fact" }, el("dt", {}, term), el("dd", {}, value))]));
+  $("#env-blurb").textContent = envBlurb(summary.env_id);
+}
+
+// ----------------------------------------------------------------------------- the front
+function frontPlotIds(dims) {
+  if (dims === 2) return [["front-plot", "plot plot-front"]];
+  if (dims === 3) return [["front-3d", "plot plot-front-3d"], ["front-projections", "plot plot-projections"]];
+  return [["front-parallel", "plot plot-parallel"], ["front-splom", "plot plot-splom"]];
+}
+
+const FRONT_HINTS = {
+  2: "Click a dot to watch the policy go for that outcome, or click anywhere else to ask for that trade-off. Drag to zoom; double-click to zoom out.",
+  3: "Click a dot (in 3-D or in a flat view below) to watch the policy go for it. Drag the 3-D view to turn it.",
+  many: "Each line crosses the objectives at the return one policy outcome reached (drag along an axis to filter). Click a dot in the grid below to watch the policy go for it.",
+};
+
+function drawFront() {
+  const { front, query } = state;
+  const host = $("#front-plots");
+  const dims = front.names.length;
+  const wanted = frontPlotIds(dims);
+  if (host.dataset.layout !== String(dims) || host.dataset.checkpoint !== front.id) {
+    for (const node of host.querySelectorAll(".js-plotly-plot")) Plotly.purge(node);
+    host.replaceChildren(...wanted.map(([id, cls]) => el("div", { id, class: cls })));
+    host.dataset.layout = String(dims);
+    host.dataset.checkpoint = front.id;
+    wired = new WeakSet();
+  }
+  host.dataset.frontPoints = String(front.points.length);
+  $("#front-empty").hidden = front.points.length > 0;
+  $("#front-count").hidden = false;
+  const distinct = new Set(front.points.map((p) => p.achieved_return.map((v) => fmt(v, 4)).join("|"))).size;
+  const count = `${front.points.length} point${front.points.length === 1 ? "" : "s"}`;
+  $("#front-count").textContent = distinct < front.points.length ? `${count} · ${distinct} distinct outcome${distinct === 1 ? "" : "s"}` : count;
+  $("#front-hint").textContent = FRONT_HINTS[dims] ?? FRONT_HINTS.many;
+  const uirevision = front.id;
+  const shown = query && query.checkpoint === front.id ? query : null;
+  renderFrontLegend(dims, Boolean(shown));
+  const earlier = queries.entries.filter((h) => h.checkpoint === front.id && h !== shown?.entry).slice(-30);
+  const figures = [];
+  if (dims === 2) figures.push(["front-plot", front2D(front, { query: shown, history: earlier, uirevision })]);
+  else if (dims === 3) figures.push(["front-3d", front3D(front, { query: shown, uirevision })], ["front-projections", projections(front, { query: shown, uirevision })]);
+  else figures.push(["front-parallel", parallel(front, { query: shown, uirevision, ranges: parallelRanges(front, shown) })], ["front-splom", scatterMatrix(front, { query: shown, uirevision })]);
+  return Promise.all(figures.map(([id, figure]) => draw($(`#${id}`), figure).then((node) => wireFrontClicks(node, dims))));
+}
+
+/** Parallel coordinates have no legend of their own: say what the line colours mean. */
+function renderFrontLegend(dims, withQuery) {
+  let legend = $("#front-legend");
+  if (dims < 4) {
+    legend?.remove();
+    return;
+  }
+  if (!legend) {
+    legend = el("div", { id: "front-legend", class: "html-legend" });
+    $("#front-parallel").before(legend);
+  }
+  const key = (colour, text) => el("span", { class: "legend-item" }, el("span", { class: "legend-line", style: `background:${colour}` }), text);
+  legend.replaceChildren(
+    key(COLORS.front, "what the policy learned (front)"),
+    withQuery ? key(COLORS.desired, "you asked for") : null,
+    withQuery ? key(COLORS.achieved, "the policy achieved") : null,
+  );
+}
+
+/** Axis ranges of the parallel plot that include the front, the reference point's side and the query. */
+function parallelRanges(front, query) {
+  const rows = front.points.map((p) => p.achieved_return);
+  if (query) rows.push(query.desired_return, ...(query.achieved_return ? [query.achieved_return] : []));
+  return front.names.map((_, k) => {
+    const values = rows.map((r) => r[k]).filter((v) => v !== null && Number.isFinite(v));
+    if (!values.length) return undefined;
+    let low = Math.min(...values);
+    let high = Math.max(...values);
+    if (high - low < 1e-9) {
+      low -= 1;
+      high += 1;
+    }
+    const pad = (high - low) * 0.05;
+    return [low - pad, high + pad];
+  });
+}
+
+let wired = new WeakSet();
+function wireFrontClicks(node, dims) {
+  if (wired.has(node)) return;
+  wired.add(node);
+  node.on("plotly_click", (event) => onFrontClick(event, node, dims));
+}
+
+function onFrontClick(event, node, dims) {
+  const point = (event.points ?? []).find((p) => p.data?.meta === "front");
+  if (point) {
+    const index = point.customdata ?? point.pointIndex ?? point.pointNumber;
+    const target = state.front.points[Array.isArray(index) ? index[0] : index];
+    if (!target) return;
+    const command = { desired_return: target.desired_return, desired_horizon: Math.round(target.desired_horizon), seed: readSeedForClick() };
+    fillForm(command);
+    run(command);
+    return;
+  }
+  // Empty space on a 2-D front: ask for the return under the pointer, with the horizon of the
+  // front point nearest to it (the policy learned which horizons go with which returns).
+  if (dims !== 2 || node.id !== "front-plot" || (event.points ?? []).length) return;
+  const x = event.xvals?.[0];
+  const y = event.yvals?.[0];
+  if (!Number.isFinite(x) || !Number.isFinite(y)) return;
+  const desired = [round(x, true), round(y, true)];
+  const command = { desired_return: desired, desired_horizon: nearestHorizon(desired), seed: readSeedForClick() };
+  fillForm(command);
+  run(command);
+}
+
+/** A value for the form: precise enough to be the same command, short enough to read. */
+function round(value, coarse = false) {
+  const magnitude = Math.abs(value);
+  const digits = (magnitude >= 100 ? 2 : magnitude >= 1 ? 3 : 4) - (coarse ? 1 : 0);
+  return Number(value.toFixed(digits));
+}
+
+function nearestHorizon(desired) {
+  const points = state.front.points;
+  if (!points.length) return 10;
+  const spans = desired.map((_, k) => {
+    const values = points.map((p) => p.achieved_return[k]);
+    return Math.max(...values) - Math.min(...values) || 1;
+  });
+  let best = points[0];
+  let bestDistance = Infinity;
+  for (const p of points) {
+    const distance = desired.reduce((sum, v, k) => sum + ((v - p.achieved_return[k]) / spans[k]) ** 2, 0);
+    if (distance < bestDistance) [best, bestDistance] = [p, distance];
+  }
+  return Math.max(1, Math.round(best.desired_horizon));
+}
+
+function readSeedForClick() {
+  const text = $("#seed").value.trim();
+  if (text === "") return null;
+  const seed = Number(text);
+  return Number.isInteger(seed) && seed >= 0 && seed <= MAX_SEED ? seed : 0;
+}
+
+// ----------------------------------------------------------------------------- the form
+function buildReturnFields() {
+  const names = state.front.names;
+  const maxReturn = state.summary.max_return ?? [];
+  const points = state.front.points;
+  const legend = el("legend", {}, "Desired return");
+  const fields = names.map((name, k) => {
+    const values = points.map((p) => p.achieved_return[k]).filter(Number.isFinite);
+    const range = values.length ? `front: ${fmt(Math.min(...values))} to ${fmt(Math.max(...values))}` : "";
+    const hint = [objectiveHint(name), range].filter(Boolean).join(" · ");
+    return el(
+      "div",
+      { class: "field", dataset: { field: `return-${k}` } },
+      el("label", { for: `return-${k}` }, name),
+      el("input", { id: `return-${k}`, name: `return-${k}`, inputmode: "decimal", "aria-describedby": `return-${k}-hint return-${k}-error`, dataset: { max: maxReturn[k] ?? "" } }),
+      el("p", { id: `return-${k}-hint`, class: "field-hint" }, hint),
+      el("p", { id: `return-${k}-error`, class: "field-error", "aria-live": "polite" }),
+    );
+  });
+  $("#return-fields").replaceChildren(legend, ...fields);
+  const first = points[Math.floor(points.length / 2)];
+  if (first) fillForm({ desired_return: first.desired_return, desired_horizon: Math.round(first.desired_horizon), seed: $("#seed").value || 0 });
+  state.touched = false;
+  clearErrors();
+}
+
+function fillForm(command) {
+  command.desired_return.forEach((value, k) => {
+    const input = $(`#return-${k}`);
+    if (input) input.value = typeof value === "number" ? String(round(value)) : value;
+  });
+  $("#horizon").value = String(command.desired_horizon);
+  $("#seed").value = command.seed === null || command.seed === undefined ? "" : String(command.seed);
+}
+
+const NUMBER = /^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$/;
+
+function parseNumber(text) {
+  const clean = String(text).trim().replace(/[−–]/g, "-");
+  if (clean === "") return { error: "Enter a number." };
+  if (!NUMBER.test(clean)) return { error: `“${text}” is not a number.` };
+  const value = Number(clean);
+  if (!Number.isFinite(value) || Math.abs(value) > 1e9) return { error: "Too large: use a value between −1e9 and 1e9." };
+  return { value };
+}
+
+/** Read and check the form: {command} when it is valid, else {errors: {fieldId: message}}. */
+function readForm() {
+  const names = state.front?.names ?? [];
+  const errors = {};
+  const warnings = {};
+  const desired = names.map((name, k) => {
+    const input = $(`#return-${k}`);
+    const { value, error } = parseNumber(input.value);
+    if (error) errors[`return-${k}`] = error;
+    const cap = Number(input.dataset.max);
+    if (!error && input.dataset.max !== "" && Number.isFinite(cap) && value > cap + 1e-9) {
+      warnings[`return-${k}`] = `Above ${fmt(cap)}, the most this policy was trained to ask for: it will aim for ${fmt(cap)}.`;
+    }
+    return value;
+  });
+  const horizonText = $("#horizon").value.trim();
+  const horizon = Number(horizonText);
+  if (horizonText === "") errors.horizon = "Enter how many steps the policy may take.";
+  else if (!/^\d+$/.test(horizonText) || !Number.isInteger(horizon)) errors.horizon = "A whole number of steps, like 10.";
+  else if (horizon < 1) errors.horizon = "At least 1 step.";
+  else if (horizon > state.maxHorizon) errors.horizon = `At most ${state.maxHorizon} steps on this server.`;
+  const seedText = $("#seed").value.trim();
+  let seed = null;
+  if (seedText !== "") {
+    seed = Number(seedText);
+    if (!/^\d+$/.test(seedText) || !Number.isInteger(seed) || seed > MAX_SEED) errors.seed = `A whole number from 0 to ${MAX_SEED}, or empty for random.`;
+  }
+  if (Object.keys(errors).length) return { errors, warnings };
+  return { command: { desired_return: desired, desired_horizon: horizon, seed }, warnings };
+}
+
+function clearErrors() {
+  for (const node of document.querySelectorAll("#command-form .field-error")) node.textContent = "";
+  for (const node of document.querySelectorAll("#command-form [aria-invalid]")) node.removeAttribute("aria-invalid");
+  for (const node of document.querySelectorAll("#command-form .field")) node.classList.remove("has-error", "has-warning");
+  $("#form-error").textContent = "";
+}
+
+function showErrors(errors, warnings = {}) {
+  clearErrors();
+  for (const [id, message] of Object.entries({ ...warnings, ...errors })) {
+    const input = $(`#${id}`);
+    const field = input?.closest(".field");
+    const isError = id in errors;
+    field?.classList.add(isError ? "has-error" : "has-warning");
+    if (isError) input?.setAttribute("aria-invalid", "true");
+    const target = $(`#${id}-error`);
+    if (target) target.textContent = message;
+  }
+}
+
+function validateLive() {
+  if (!state.touched || !state.front) return;
+  const { errors = {}, warnings } = readForm();
+  showErrors(errors, warnings);
+}
+
+function wireForm() {
+  $("#checkpoint-select").addEventListener("change", async (event) => {
+    if (client.running) client.stop();
+    await selectCheckpoint(event.target.value);
+    updateUrl(null);
+  });
+  $("#command-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    state.touched = true;
+    const { command, errors, warnings } = readForm();
+    if (!command) {
+      showErrors(errors, warnings);
+      $("#form-error").textContent = "Fix the highlighted fields to run the episode.";
+      $("#command-form [aria-invalid]")?.focus();
+      return;
+    }
+    showErrors({}, warnings);
+    run(command);
+  });
+  $("#command-form").addEventListener("input", (event) => {
+    if (event.target.matches("input[type=checkbox]")) return;
+    state.touched = true;
+    validateLive();
+  });
+  $("#stop-button").addEventListener("click", () => client.stop());
+  $("#copy-link").addEventListener("click", copyLink);
+  $("#export-csv").addEventListener("click", () => queries.exportCsv());
+  $("#export-json").addEventListener("click", () => queries.exportJson());
+  $("#clear-history").addEventListener("click", () => {
+    queries.clear();
+    if (state.front) drawFront();
+  });
+}
+
+async function copyLink() {
+  const { command } = readForm();
+  const url = command ? shareUrl(state.summary?.id, command) : location.href;
+  try {
+    await navigator.clipboard.writeText(url);
+    banner.show("copied", "ok", "Link copied: opening it runs this query again.");
+  } catch {
+    banner.show("copied", "info", el("span", {}, "Copy this link: ", el("code", { class: "link-text" }, url)));
+  }
+  setTimeout(() => banner.clear("copied"), 4000);
+}
+
+export function shareUrl(checkpoint, command, speed = $("#speed")?.value) {
+  const params = new URLSearchParams();
+  params.set("checkpoint", checkpoint);
+  params.set("return", command.desired_return.map((v) => String(v)).join(","));
+  params.set("horizon", String(command.desired_horizon));
+  params.set("seed", command.seed === null || command.seed === undefined ? "" : String(command.seed));
+  if (speed && speed !== "auto") params.set("speed", speed);
+  return `${location.origin}${location.pathname}?${params}`;
+}
+
+function updateUrl(command) {
+  const url = command ? shareUrl(state.summary.id, command) : `${location.pathname}?checkpoint=${encodeURIComponent(state.summary.id)}`;
+  window.history.replaceState(null, "", url);
+}
+
+// ----------------------------------------------------------------------------- running
+function paceFor(horizon) {
+  const speed = $("#speed").value;
+  if (speed in SPEEDS) return SPEEDS[speed];
+  return Math.min(50, Math.max(3, Math.round(horizon / 5)));
+}
+
+async function run(command) {
+  if (!state.front) return;
+  if (command.raw) {
+    // From a URL: validate like typed input, so a bad link shows its errors inline.
+    state.touched = true;
+    const wanted = state.front.names.length;
+    if (command.desired_return.length !== wanted) {
+      $("#form-error").textContent = `The link gives ${command.desired_return.length} desired-return values, but this checkpoint has ${wanted} objectives (${state.front.names.join(", ")}).`;
+      return;
+    }
+    const checked = readForm();
+    if (!checked.command) {
+      showErrors(checked.errors, checked.warnings);
+      $("#form-error").textContent = "The link's command is not valid for this checkpoint; fix the highlighted fields.";
+      return;
+    }
+    command = checked.command;
+  }
+  const names = state.front.names;
+  if (command.desired_return.length !== names.length) {
+    $("#form-error").textContent = `This checkpoint needs ${names.length} desired-return values (${names.join(", ")}).`;
+    return;
+  }
+  $("#form-error").textContent = "";
+  banner.clear("rollout");
+  if (client.running) state.superseded += 1;
+  const checkpoint = state.summary.id;
+  const fps = paceFor(command.desired_horizon);
+  state.pending = { ...command, checkpoint, fps };
+  state.query = { checkpoint, desired_return: command.desired_return.map(Number), desired_horizon: command.desired_horizon, seed: command.seed, achieved_return: null };
+  updateUrl(command);
+  episode.start({ desired: state.query.desired_return, horizon: command.desired_horizon, fps });
+  setRunning(true, "Connecting…");
+  $("#result").hidden = true;
+  drawFront();
+  const video = $("#video").checked;
+  try {
+    await client.start({
+      checkpoint,
+      desired_return: state.query.desired_return,
+      desired_horizon: command.desired_horizon,
+      seed: command.seed,
+      frames: video,
+      frame_every: 1,
+      frame_fps: 30,
+      fps,
+    });
+    setRunning(true, "Running…");
+  } catch (error) {
+    setRunning(false);
+    banner.show("rollout", "error", `Could not start the episode: ${error.message}`);
+  }
+}
+
+function setRunning(running, text) {
+  $("#run-button").textContent = running ? "Run again" : "Run episode";
+  $("#stop-button").disabled = !running;
+  if (text) episode.setStatus(running ? "running" : "idle", text);
+}
+
+function wireClient() {
+  client.on("state", ({ state: socketState, delay }) => {
+    if (socketState === "reconnecting" && delay !== undefined) {
+      const seconds = Math.max(1, Math.round(delay / 1000));
+      banner.show("socket", "warn", `Lost the connection to the server. Reconnecting in ${seconds} s…`, [{ label: "Retry now", onClick: () => client.retryNow() }]);
+    } else if (socketState === "open") {
+      if ($('#banner [data-key="socket"]')) banner.show("socket", "ok", "Reconnected to the server.");
+      setTimeout(() => banner.clear("socket"), 2500);
+    }
+  });
+  client.on("hello", (hello) => {
+    state.maxHorizon = hello.max_horizon;
+    if (hello.protocol_version !== PROTOCOL.version) {
+      banner.show("protocol", "error", `The server speaks rollout protocol version ${hello.protocol_version}, this page version ${PROTOCOL.version}. Reload the page (the server may have been upgraded).`, [{ label: "Reload", onClick: () => location.reload() }]);
+    }
+  });
+  client.on("step", (step) => {
+    if (state.superseded) return;
+    episode.step(step);
+  });
+  client.on("frame", (frame) => {
+    if (state.superseded) return;
+    episode.frame(frame);
+  });
+  client.on("done", (done) => {
+    if (state.superseded) {
+      state.superseded -= 1;
+      return;
+    }
+    finish(done);
+  });
+  client.on("error", (error) => onServerError(error));
+  client.on("lost", () => {
+    setRunning(false);
+    episode.setStatus("error", "Connection lost");
+    banner.show("rollout", "error", "The connection to the server dropped during the episode, so it was cut short. The page is reconnecting; run it again once it is back.", [
+      { label: "Run again", onClick: () => state.pending && run(state.pending) },
+    ]);
+  });
+}
+
+function finish(done) {
+  setRunning(false);
+  state.busyRetries = 0;
+  const query = state.query;
+  if (!query) return;
+  Object.assign(query, { achieved_return: done.achieved_return, length: done.length, reason: done.reason, seed: done.seed });
+  episode.done(done);
+  renderResult(done);
+  query.entry = queries.add({
+    checkpoint: done.checkpoint,
+    env_id: state.summary.env_id,
+    objective_names: state.front.names,
+    desired_return: done.desired_return,
+    desired_horizon: done.desired_horizon,
+    seed: done.seed,
+    achieved_return: done.achieved_return,
+    length: done.length,
+    reason: done.reason,
+  });
+  drawFront();
+}
+
+const REASONS = {
+  terminated: "the episode ended",
+  truncated: "it hit the time limit",
+  stopped: "you stopped it",
+};
+
+/** How far below the command still counts as on target: 1% of the objective's spread on the front. */
+function tolerance(k, desired) {
+  const values = state.front.points.map((p) => p.achieved_return[k]).filter(Number.isFinite);
+  const spread = values.length ? Math.max(...values) - Math.min(...values) : 0;
+  return 0.01 * Math.max(spread, Math.abs(desired), 1e-6);
+}
+
+function renderResult(done) {
+  const names = state.front.names;
+  const rows = names.map((name, k) => {
+    const gap = done.achieved_return[k] - done.desired_return[k];
+    const kind = Math.abs(gap) < tolerance(k, done.desired_return[k]) ? "even" : gap > 0 ? "over" : "under";
+    return el(
+      "tr",
+      { class: `gap-${kind}` },
+      el("th", { scope: "row" }, name),
+      el("td", {}, fmt(done.desired_return[k], 4)),
+      el("td", { class: "achieved-cell" }, fmt(done.achieved_return[k], 4)),
+      el("td", { class: "gap-cell" }, fmtSigned(gap)),
+    );
+  });
+  rows.push(
+    el("tr", { class: "steps-row" }, el("th", { scope: "row" }, "steps"), el("td", {}, fmt(done.desired_horizon)), el("td", { class: "achieved-cell" }, fmt(done.length)), el("td", { class: "gap-cell" }, fmtSigned(done.length - done.desired_horizon))),
+  );
+  const distance = Math.hypot(...names.map((_, k) => done.achieved_return[k] - done.desired_return[k]));
+  const under = names.filter((_, k) => done.achieved_return[k] < done.desired_return[k] - tolerance(k, done.desired_return[k]));
+  const summary = done.reason === "stopped"
+    ? `Stopped after ${done.length} steps.`
+    : under.length === 0
+      ? `The policy got what it was asked for (to within 1%), in ${done.length} steps (${REASONS[done.reason]}).`
+      : `The policy fell short on ${under.join(" and ")}; it took ${done.length} steps (${REASONS[done.reason]}).`;
+  const node = $("#result");
+  node.replaceChildren(
+    el("h3", {}, "Asked for vs. achieved"),
+    el("p", { class: "result-summary" }, summary),
+    el(
+      "table",
+      { class: "result-table" },
+      el("thead", {}, el("tr", {}, el("th", {}, ""), el("th", {}, "Asked"), el("th", {}, "Achieved"), el("th", {}, "Gap"))),
+      el("tbody", {}, rows),
+    ),
+    el("p", { class: "result-distance" }, `Overall gap, all objectives together (straight-line distance): ${fmt(distance)}`),
+    el("p", { class: "result-distance" }, el("span", { class: "arrow-key", style: `color:${COLORS.achieved}` }, "➜ "), "On the front, the arrow runs from what you asked for to what the policy achieved."),
+  );
+  node.dataset.achieved = JSON.stringify(done.achieved_return);
+  node.dataset.desired = JSON.stringify(done.desired_return);
+  node.dataset.length = String(done.length);
+  node.dataset.seed = done.seed === null ? "" : String(done.seed);
+  node.hidden = false;
+}
+
+function onServerError(error) {
+  const text = ERROR_TEXT[error.code] ?? "The server reported a problem.";
+  if (error.code === "invalid_command" || error.code === "invalid_message") {
+    setRunning(false);
+    episode.setStatus("error", "Not started");
+    $("#form-error").textContent = `${text} ${error.message}`;
+    return;
+  }
+  if (error.code === "busy") {
+    if (state.pending && state.busyRetries < BUSY_RETRIES) {
+      state.busyRetries += 1;
+      episode.setStatus("waiting", "Waiting for a free slot…");
+      banner.show("rollout", "warn", `${text} Trying again in 2 s (attempt ${state.busyRetries} of ${BUSY_RETRIES})…`);
+      setTimeout(() => state.pending && run(state.pending), 2000);
+      return;
+    }
+    state.busyRetries = 0;
+    setRunning(false);
+    episode.setStatus("error", "Server busy");
+    banner.show("rollout", "error", `${text} Other episodes are still running; try again in a moment.`, [{ label: "Try again", onClick: () => state.pending && run(state.pending) }]);
+    return;
+  }
+  if (error.code === "unauthorized") {
+    setRunning(false);
+    episode.setStatus("error", "Not allowed");
+    askForToken();
+    return;
+  }
+  setRunning(false);
+  episode.setStatus("error", "Failed");
+  const actions = error.code === "not_found" ? [{ label: "Reload checkpoints", onClick: loadCheckpoints }] : [];
+  banner.show("rollout", "error", `${text} ${error.message}`, actions);
+}
+
+function askForToken() {
+  const input = el("input", { type: "password", class: "token-input", placeholder: "access token", "aria-label": "Access token" });
+  const save = () => {
+    setToken(input.value.trim());
+    location.reload();
+  };
+  banner.show("token", "error", el("span", {}, "This server requires an access token (the one `pcn serve --token` was started with). ", input), [{ label: "Save and reload", onClick: save }]);
+}
+
+async function rerun(entry) {
+  if (entry.checkpoint !== state.summary?.id) {
+    if (!state.checkpoints.some((c) => c.id === entry.checkpoint && c.status === "ok")) {
+      banner.show("rollout", "error", `Checkpoint “${entry.checkpoint}” is not on this server any more.`);
+      return;
+    }
+    $("#checkpoint-select").value = entry.checkpoint;
+    await selectCheckpoint(entry.checkpoint);
+  }
+  const command = { desired_return: entry.desired_return, desired_horizon: entry.desired_horizon, seed: entry.seed };
+  fillForm(command);
+  window.scrollTo({ top: 0, behavior: "smooth" });
+  run(command);
+}
+
+queries.shareUrl = (entry) => shareUrl(entry.checkpoint, entry);
+
+main().catch((error) => {
+  banner.show("fatal", "error", `The page failed to start: ${error instanceof ApiError ? error.detail : error.message}`);
+});

@@ -1,0 +1,191 @@
+"""Fixtures for the browser tests: tiny checkpoints trained once, the real server on a free port,
+and Debian's headless Chromium driven by Playwright.
+
+Every page a test opens records its console errors and uncaught exceptions; a test fails if there
+are any. Set PCN_E2E_SCREENSHOTS to a folder (e.g. docs/screenshots) to keep the screenshots the
+tests take; by default they go to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from e2e_helpers import CCDST, LANDER, Server
+
+CHROMIUM = os.environ.get("PCN_E2E_CHROMIUM", "/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    # Software WebGL, so the 3-D scatter, the scatter matrix and parallel coordinates render here.
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
+TRAININGS = {
+    # A few evaluations along the way, so the monitor page has a front's evolution to show.
+    CCDST: ["--env", "ccdst-v0", "--steps", "600", "--eval-every", "200"],
+    LANDER: ["--env", "mo-lunar-lander-continuous-deterministic-v0", "--steps", "2000", "--eval-every", "0"],
+}
+
+
+@dataclass
+class PageProblems:
+    """Console errors and uncaught exceptions of one page."""
+
+    errors: list[str] = field(default_factory=list)
+
+    def console(self, message: Any) -> None:
+        if message.type == "error":
+            self.errors.append(f"console error: {message.text} ({message.location.get('url', '')})")
+
+    def page_error(self, error: Any) -> None:
+        self.errors.append(f"uncaught exception: {error}")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # The server runs in this process: Box2D's SWIG types and Gymnasium's Box casts warn on import
+    # and on every lunar lander rollout. They say nothing about the dashboard.
+    for message in ("builtin type Swig", "builtin type swigvarlink", ".*precision lowered by casting"):
+        config.addinivalue_line("filterwarnings", f"ignore:{message}")
+
+
+def _pcn() -> list[str]:
+    script = Path(sys.executable).with_name("pcn")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "agent.cli"]
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The checkpoints folder and run store of two tiny real trainings, run side by side."""
+    base = tmp_path_factory.mktemp("e2e")
+    checkpoints, store = base / "checkpoints", base / "store.sqlite"
+    # One thread each: the two trainings run side by side and these networks are tiny.
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "OMP_NUM_THREADS": "1"}
+    processes = {
+        name: subprocess.Popen(
+            [
+                *_pcn(),
+                "train",
+                *args,
+                "--seed",
+                "0",
+                "--out",
+                str(checkpoints / name),
+                "--store",
+                str(store),
+                "--run-id",
+                f"{name}-run",
+                "--no-progress",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+        for name, args in TRAININGS.items()
+    }
+    for name, process in processes.items():
+        output, _ = process.communicate(timeout=180)
+        assert process.returncode == 0, f"training the {name} fixture failed:\n{output.decode()}"
+    return checkpoints, store
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.fixture(scope="session")
+def server(trained: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """The real app (create_app) served by uvicorn in a background thread."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    checkpoints, store = trained
+    port = _free_port()
+    settings = Settings(
+        port=port, checkpoints_dir=checkpoints, store_path=store, run_logs_dir=tmp_path_factory.mktemp("run-logs")
+    )
+    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+    uvicorn_server = uvicorn.Server(config)
+    thread = threading.Thread(target=uvicorn_server.run, name="e2e-server", daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=2):
+                break
+        except (urllib.error.URLError, ConnectionError):
+            if time.monotonic() > deadline or not thread.is_alive():
+                raise RuntimeError("the server did not start") from None
+            time.sleep(0.1)
+    yield Server(url, checkpoints, store)
+    uvicorn_server.should_exit = True
+    thread.join(timeout=15)
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[Any]:
+    if not Path(CHROMIUM).is_file():
+        pytest.fail(f"the browser tests need Chromium at {CHROMIUM} (run `make chromium`, or set PCN_E2E_CHROMIUM)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture
+def page(browser: Any, server: Server) -> Iterator[Any]:
+    """A fresh page (own storage) at laptop size; fails the test on any console error."""
+    context = browser.new_context(viewport={"width": 1440, "height": 900}, base_url=server.url)
+    context.set_default_timeout(20_000)
+    page = context.new_page()
+    problems = PageProblems()
+    page.on("console", problems.console)
+    page.on("pageerror", problems.page_error)
+    yield page
+    # Let pending work (redraws, sockets closing) surface its errors before judging.
+    page.wait_for_timeout(200)
+    context.close()
+    assert not problems.errors, "the page logged errors:\n" + "\n".join(problems.errors)
+
+
+@pytest.fixture(scope="session")
+def screenshots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Where screenshots go: $PCN_E2E_SCREENSHOTS (relative to the repo root) or a temporary folder."""
+    wanted = os.environ.get("PCN_E2E_SCREENSHOTS")
+    if not wanted:
+        return tmp_path_factory.mktemp("screenshots")
+    folder = Path(wanted)
+    if not folder.is_absolute():
+        folder = Path(__file__).resolve().parents[2] / folder
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def copy_checkpoint(server: Server, source: str, name: str) -> None:
+    """A second copy of a checkpoint under another id (the registry picks it up without a restart)."""
+    target = server.checkpoints_dir / name
+    if not target.exists():
+        shutil.copytree(server.checkpoints_dir / source, target)
