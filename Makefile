@@ -7,7 +7,7 @@ STORE  ?= runs/store.sqlite
 STAMP  := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: setup demo test test-fast lint format typecheck bench clean chromium
+.PHONY: setup demo test test-fast lint format bench bench-server report screenshots clean chromium
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11" >&2; exit 1; }
@@ -60,6 +60,18 @@ format: $(TEST_STAMP)
 ## bench: throughput benchmark against morl-baselines' PCN (prints ratios; not a test)
 bench: $(TEST_STAMP)
 	$(BIN)/python bench/train_throughput.py
+
+## bench-server: websocket latency and streaming overhead against a server it starts itself
+bench-server: $(TEST_STAMP)
+	$(BIN)/python bench/server_latency.py --spawn
+
+## report: tables and plots of docs/results/data into docs/results/
+report: $(TEST_STAMP)
+	$(BIN)/python bench/report.py
+
+## screenshots: re-take the dashboard screenshots in docs/screenshots/ (runs the browser tests)
+screenshots: $(TEST_STAMP) chromium
+	PCN_E2E_SCREENSHOTS=docs/screenshots $(BIN)/python -m pytest -m e2e
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .mypy_cache
