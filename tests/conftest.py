@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -31,3 +36,81 @@ def train_checkpoint(out: Path, env_id: str, steps: int, seed: int = 0, **overri
 def ccdst_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A ccdst-v0 checkpoint trained for 1,500 steps (about two seconds)."""
     return train_checkpoint(tmp_path_factory.mktemp("ckpt") / "ccdst-tiny", "ccdst-v0", 1_500)
+
+
+# Tiny real trainings shared by the server, viser and browser suites: trained once per session with
+# the real `pcn train` (CCDST and the 4-objective lunar lander, side by side), then copied into each
+# suite's own folder so no suite sees another's additions.
+TINY_TRAININGS: dict[str, list[str]] = {
+    # a few evaluations along the way, so runs have a front's evolution to show
+    "ccdst-tiny": ["--env", "ccdst-v0", "--steps", "600", "--eval-every", "200"],
+    "lander-tiny": [
+        "--env",
+        "mo-lunar-lander-continuous-deterministic-v0",
+        "--steps",
+        "2000",
+        "--eval-every",
+        "0",
+        "--num-model-updates",
+        "5",
+        "--eval-max-points",
+        "3",
+    ],
+}
+
+
+@dataclass(frozen=True)
+class TinyTrainings:
+    """A checkpoints folder (one folder per TINY_TRAININGS name) and the run store of those runs."""
+
+    checkpoints_dir: Path
+    store_path: Path
+
+    def copy_to(self, destination: Path) -> TinyTrainings:
+        destination.mkdir(parents=True, exist_ok=True)
+        checkpoints = destination / "checkpoints"
+        shutil.copytree(self.checkpoints_dir, checkpoints)
+        store = destination / "store.sqlite"
+        with sqlite3.connect(self.store_path) as source, sqlite3.connect(store) as target:
+            source.backup(target)  # consistent even in WAL mode, unlike a file copy
+            # the runs' checkpoint paths must point at the copies
+            target.execute(
+                "UPDATE runs SET checkpoint = replace(checkpoint, ?, ?)",
+                (str(self.checkpoints_dir.resolve()), str(checkpoints.resolve())),
+            )
+        return TinyTrainings(checkpoints, store)
+
+
+@pytest.fixture(scope="session")
+def tiny_trainings(tmp_path_factory: pytest.TempPathFactory) -> TinyTrainings:
+    base = tmp_path_factory.mktemp("tiny-trainings")
+    checkpoints, store = base / "checkpoints", base / "store.sqlite"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    processes = {
+        name: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "agent.cli",
+                "train",
+                *args,
+                "--seed",
+                "0",
+                "--out",
+                str(checkpoints / name),
+                "--store",
+                str(store),
+                "--run-id",
+                f"{name}-run",
+                "--no-progress",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+        for name, args in TINY_TRAININGS.items()
+    }
+    for name, process in processes.items():
+        output, _ = process.communicate(timeout=300)
+        assert process.returncode == 0, f"training the {name} fixture failed:\n{output.decode()}"
+    return TinyTrainings(checkpoints, store)

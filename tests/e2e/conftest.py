@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -23,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from e2e_helpers import CCDST, LANDER, Server
+from e2e_helpers import Server
 
 CHROMIUM = os.environ.get("PCN_E2E_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -37,13 +36,6 @@ CHROMIUM_ARGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
-TRAININGS = {
-    # A few evaluations along the way, so the monitor page has a front's evolution to show.
-    CCDST: ["--env", "ccdst-v0", "--steps", "600", "--eval-every", "200"],
-    LANDER: ["--env", "mo-lunar-lander-continuous-deterministic-v0", "--steps", "2000", "--eval-every", "0"],
-}
-
-
 @dataclass
 class PageProblems:
     """Console errors and uncaught exceptions of one page."""
@@ -71,38 +63,10 @@ def _pcn() -> list[str]:
 
 
 @pytest.fixture(scope="session")
-def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """The checkpoints folder and run store of two tiny real trainings, run side by side."""
-    base = tmp_path_factory.mktemp("e2e")
-    checkpoints, store = base / "checkpoints", base / "store.sqlite"
-    # One thread each: the two trainings run side by side and these networks are tiny.
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "OMP_NUM_THREADS": "1"}
-    processes = {
-        name: subprocess.Popen(
-            [
-                *_pcn(),
-                "train",
-                *args,
-                "--seed",
-                "0",
-                "--out",
-                str(checkpoints / name),
-                "--store",
-                str(store),
-                "--run-id",
-                f"{name}-run",
-                "--no-progress",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            env=env,
-        )
-        for name, args in TRAININGS.items()
-    }
-    for name, process in processes.items():
-        output, _ = process.communicate(timeout=180)
-        assert process.returncode == 0, f"training the {name} fixture failed:\n{output.decode()}"
-    return checkpoints, store
+def trained(tiny_trainings: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The checkpoints folder and run store of the session's tiny trainings, copied for these tests."""
+    copy = tiny_trainings.copy_to(tmp_path_factory.mktemp("e2e"))
+    return copy.checkpoints_dir, copy.store_path
 
 
 def _free_port() -> int:

@@ -1,20 +1,18 @@
 """Fixtures for the server tests: tiny seeded checkpoints trained once per session, and apps on tmp paths.
 
-The checkpoints come from real `pcn train` runs (CCDST and the lunar lander, trained side by side
-in a few seconds), so the server is tested against exactly what the trainer writes.
+The checkpoints come from real `pcn train` runs (tests/conftest.py's `tiny_trainings`: CCDST and the
+lunar lander), so the server is tested against exactly what the trainer writes.
 """
 
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pytest
-from server_helpers import CCDST, LANDER, AppFactory, Trained
+from server_helpers import CCDST, AppFactory, Trained
 
 from server.app import create_app
 from server.settings import Settings
@@ -29,54 +27,11 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("filterwarnings", "ignore:Using `httpx` with `starlette.testclient`")
 
 
-_TRAININGS = {
-    CCDST: ["--env", "ccdst-v0", "--steps", "600", "--num-model-updates", "10"],
-    LANDER: [
-        "--env",
-        "mo-lunar-lander-continuous-deterministic-v0",
-        "--steps",
-        "2000",
-        "--eval-every",
-        "0",
-        "--num-model-updates",
-        "5",
-        "--eval-max-points",
-        "3",
-    ],
-}
-
-
 @pytest.fixture(scope="session")
-def trained(tmp_path_factory: pytest.TempPathFactory) -> Trained:
-    base = tmp_path_factory.mktemp("trained")
-    checkpoints, store = base / "checkpoints", base / "store.sqlite"
-    processes = {
-        name: subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "agent.cli",
-                "train",
-                *args,
-                "--seed",
-                "0",
-                "--out",
-                str(checkpoints / name),
-                "--store",
-                str(store),
-                "--run-id",
-                f"{name}-run",
-                "--no-progress",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-        )
-        for name, args in _TRAININGS.items()
-    }
-    for name, process in processes.items():
-        output, _ = process.communicate(timeout=180)
-        assert process.returncode == 0, f"training the {name} fixture failed:\n{output.decode()}"
-    return Trained(checkpoints, store)
+def trained(tiny_trainings: Any, tmp_path_factory: pytest.TempPathFactory) -> Trained:
+    """The session's tiny trainings (tests/conftest.py), copied so these tests can add runs freely."""
+    copy = tiny_trainings.copy_to(tmp_path_factory.mktemp("server-trained"))
+    return Trained(copy.checkpoints_dir, copy.store_path)
 
 
 @pytest.fixture

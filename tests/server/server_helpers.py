@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from fastapi.testclient import TestClient
 
-CCDST = "ccdst"
-LANDER = "lander"
+CCDST = "ccdst-tiny"
+LANDER = "lander-tiny"
 
 AppFactory = Callable[..., "TestClient"]
 """make_client(**settings overrides) -> an entered TestClient."""

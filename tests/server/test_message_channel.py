@@ -6,6 +6,9 @@ import asyncio
 import json
 import threading
 import time
+from collections.abc import Coroutine
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeVar
 
 import numpy as np
 from server_helpers import LANDER, Trained
@@ -15,12 +18,21 @@ from agent.rollout import StepRecord, rollout
 from server.protocol import StepMessage
 from server.streaming import MessageChannel, step_json, step_message
 
+T = TypeVar("T")
+
 
 async def _drain(channel: MessageChannel) -> list[str]:
     received = []
     while (item := await channel.get()) is not None:
         received.append(item)
     return received
+
+
+def run_in_fresh_loop(coroutine: Coroutine[Any, Any, T]) -> T:
+    """asyncio.run on a thread of its own: an earlier test (Playwright's sync API, in the full suite)
+    may leave an event loop running on the main thread, where asyncio.run refuses to start."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, coroutine).result()
 
 
 def test_delivers_everything_in_order_then_ends() -> None:
@@ -38,7 +50,7 @@ def test_delivers_everything_in_order_then_ends() -> None:
         thread.join()
         return received
 
-    assert asyncio.run(main()) == [str(i) for i in range(100)]
+    assert run_in_fresh_loop(main()) == [str(i) for i in range(100)]
 
 
 def test_a_slow_consumer_holds_the_producer_back() -> None:
@@ -61,7 +73,7 @@ def test_a_slow_consumer_holds_the_producer_back() -> None:
         thread.join()
         return ahead, received
 
-    ahead, received = asyncio.run(main())
+    ahead, received = run_in_fresh_loop(main())
     assert ahead == 4 and received == [str(i) for i in range(20)]
 
 
@@ -76,7 +88,7 @@ def test_a_pending_message_is_delivered_within_max_delay() -> None:
         return time.monotonic() - started
 
     # "a" is held back (no flush, batch not full) until a put finds it older than max_delay.
-    assert 0.05 <= asyncio.run(main()) < 0.5
+    assert 0.05 <= run_in_fresh_loop(main()) < 0.5
 
 
 def test_closing_releases_a_blocked_producer() -> None:
@@ -91,7 +103,7 @@ def test_closing_releases_a_blocked_producer() -> None:
         thread.join(timeout=1)
         return result == [False] and not thread.is_alive()
 
-    assert asyncio.run(main())
+    assert run_in_fresh_loop(main())
 
 
 def test_step_json_is_the_models_serialisation(trained: Trained) -> None:

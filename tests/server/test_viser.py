@@ -10,8 +10,6 @@ from __future__ import annotations
 import re
 import shutil
 import socket
-import subprocess
-import sys
 import threading
 import time
 import urllib.error
@@ -19,6 +17,7 @@ import urllib.request
 from collections.abc import Iterator
 from concurrent.futures import Future
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -38,51 +37,13 @@ pytestmark = [
 
 CCDST = "ccdst-tiny"
 LANDER = "lander-tiny"
-_TRAININGS = {
-    CCDST: ["--env", "ccdst-v0", "--steps", "600"],
-    LANDER: [
-        "--env",
-        "mo-lunar-lander-continuous-deterministic-v0",
-        "--steps",
-        "2000",
-        "--eval-every",
-        "0",
-        "--num-model-updates",
-        "5",
-        "--eval-max-points",
-        "3",
-    ],
-}
 TIMEOUT = 60
 
 
 @pytest.fixture(scope="module")
-def checkpoints_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def checkpoints_dir(tiny_trainings: Any, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two tiny checkpoints, plus a staging dot-folder and a broken folder that must be skipped."""
-    folder = tmp_path_factory.mktemp("viser") / "checkpoints"
-    processes = {
-        name: subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "agent.cli",
-                "train",
-                *args,
-                "--seed",
-                "0",
-                "--out",
-                str(folder / name),
-                "--no-store",
-                "--no-progress",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-        )
-        for name, args in _TRAININGS.items()
-    }
-    for name, process in processes.items():
-        output, _ = process.communicate(timeout=180)
-        assert process.returncode == 0, f"training {name} failed:\n{output.decode()}"
+    folder = tiny_trainings.copy_to(tmp_path_factory.mktemp("viser")).checkpoints_dir
     shutil.copytree(folder / CCDST, folder / ".ccdst-tiny.staging")
     (folder / "broken").mkdir()
     (folder / "broken" / "checkpoint.json").write_text("{not json")

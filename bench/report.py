@@ -1,0 +1,156 @@
+"""Tables and plots from the result files `pcn compare` writes.
+
+Reads docs/results/data/<env>/<algorithm>-seed<k>.json and writes
+docs/results/generated.md (tables: mean ± standard deviation over seeds, medians of speed) and
+docs/results/<env>-curves.png / <env>-fronts.png. docs/results.md includes the tables by copy.
+
+    .venv/bin/python bench/report.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+ORDER = ["pcn", "morl-pcn", "capql", "pgmorl"]
+LABELS = {"pcn": "pcn-explorer PCN", "morl-pcn": "morl-baselines PCN", "capql": "CAPQL", "pgmorl": "PGMORL"}
+ENV_LABELS = {
+    "ccdst-v0": "CCDST",
+    "mo-lunar-lander-continuous-deterministic-v0": "Lunar lander (deterministic)",
+    "mo-mountaincarcontinuous-deterministic-v0": "Mountain car (deterministic)",
+}
+
+
+def load(folder: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    results: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
+    for path in sorted(folder.glob("*/*.json")):
+        data = json.loads(path.read_text())
+        results[data["env"]][data["algorithm"]].append(data)
+    return results
+
+
+def spread(values: list[float]) -> str:
+    if not values:
+        return "n/a"
+    mean = statistics.fmean(values)
+    std = statistics.pstdev(values) if len(values) > 1 else 0.0
+    return f"{mean:.4g} ± {std:.2g}"
+
+
+def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
+    header = (
+        "| algorithm | seeds | steps | hypervolume | expected utility | cardinality | extra | wall time (s) | steps/s |"
+    )
+    lines = [f"### {ENV_LABELS.get(env, env)} (`{env}`)", "", header, "| --- " * 9 + "|"]
+    for algorithm in [a for a in ORDER if a in by_algorithm]:
+        runs = sorted(by_algorithm[algorithm], key=lambda r: r["seed"])
+
+        def metric(name: str, runs: list[dict[str, Any]] = runs) -> list[float]:
+            return [r["metrics"][name] for r in runs if r["metrics"].get(name) is not None]
+
+        extra = ""
+        if metric("hypervolume_ratio"):
+            extra = f"HV / true HV {spread(metric('hypervolume_ratio'))}"
+        elif env.startswith("mo-lunar"):
+            landed = [max(p["achieved_return"][0] for p in r["points"]) for r in runs]
+            extra = f"best landing objective {spread(landed)}"
+        elif env.startswith("mo-mountaincar"):
+            fastest = [max(p["achieved_return"][0] for p in r["points"]) for r in runs]
+            extra = f"best time objective {spread(fastest)} (goal reached if > -999)"
+        wall = statistics.median(r["train_seconds"] for r in runs)
+        rate = statistics.median(r["steps_per_second"] for r in runs)
+        steps = sorted({r["budget"] for r in runs})
+        lines.append(
+            f"| {LABELS[algorithm]} | {', '.join(str(r['seed']) for r in runs)} | {steps[0]:,} | "
+            f"{spread(metric('hypervolume'))} | {spread(metric('expected_utility'))} | "
+            f"{spread(metric('cardinality'))} | {extra} | {wall:.0f} | {rate:.0f} |"
+        )
+    return lines
+
+
+def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path | None:
+    with_curves = {a: runs for a, runs in by_algorithm.items() if any(r["curve"] for r in runs)}
+    if not with_curves:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for algorithm in [a for a in ORDER if a in with_curves]:
+        for k, run in enumerate(sorted(with_curves[algorithm], key=lambda r: r["seed"])):
+            steps = [p["step"] for p in run["curve"]]
+            for ax, name in zip(axes, ("hypervolume", "expected_utility"), strict=True):
+                ax.plot(
+                    steps,
+                    [p[name] for p in run["curve"]],
+                    color=f"C{ORDER.index(algorithm)}",
+                    alpha=0.8,
+                    label=LABELS[algorithm] if k == 0 else None,
+                )
+    for ax, name in zip(axes, ("hypervolume", "expected utility"), strict=True):
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{ENV_LABELS.get(env, env)}: evaluation during training (one line per seed)")
+    fig.tight_layout()
+    path = out / f"{env}-curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for algorithm in [a for a in ORDER if a in by_algorithm]:
+        run = min(by_algorithm[algorithm], key=lambda r: r["seed"])
+        points = np.array([p["achieved_return"] for p in run["points"]])
+        ax.scatter(
+            points[:, 0],
+            points[:, 1],
+            s=22,
+            alpha=0.8,
+            label=f"{LABELS[algorithm]} (seed {run['seed']})",
+            color=f"C{ORDER.index(algorithm)}",
+        )
+    ax.set_xlabel("objective 1")
+    ax.set_ylabel("objective 2")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{ENV_LABELS.get(env, env)}: achieved returns (first two objectives)")
+    fig.tight_layout()
+    path = out / f"{env}-fronts.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, default=Path("docs/results/data"))
+    parser.add_argument("--out", type=Path, default=Path("docs/results"))
+    args = parser.parse_args()
+    results = load(args.data)
+    lines = ["<!-- generated by bench/report.py from docs/results/data; do not edit -->", ""]
+    for env in [e for e in ENV_LABELS if e in results]:
+        lines += table(env, results[env])
+        lines.append("")
+        curves = plot_curves(env, results[env], args.out)
+        fronts = plot_fronts(env, results[env], args.out)
+        if curves:
+            lines.append(f"![learning curves]({curves.relative_to(args.out.parent)})")
+        lines.append(f"![fronts]({fronts.relative_to(args.out.parent)})")
+        lines.append("")
+    (args.out / "generated.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
