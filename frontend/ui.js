@@ -166,6 +166,22 @@ export function renderHeader(active) {
   pollHealth();
 }
 
+/** The 3-D view's link, shown when the server started one beside itself. */
+function showViserLink(url) {
+  const nav = $("#app-header nav");
+  if (!nav) return;
+  let link = nav.querySelector("a.viser-link");
+  if (!url) {
+    link?.remove();
+    return;
+  }
+  if (!link) {
+    link = el("a", { class: "viser-link", target: "_blank", rel: "noopener", title: "The front and rollouts in 3-D (viser), in a new tab" }, "3-D view ↗");
+    nav.append(link);
+  }
+  link.href = url;
+}
+
 function brandMark() {
   const svg = document.createElementNS("http://www.w3.org/2000/svg", "svg");
   svg.setAttribute("viewBox", "0 0 24 24");
@@ -197,6 +213,7 @@ async function pollHealth() {
     const health = await getJSON(paths.health());
     serverState = { ok: true, health };
     const slots = `${health.rollouts.active}/${health.rollouts.capacity} rollout slots in use`;
+    showViserLink(health.viser_url);
     setServerStatus("ok", "Server online", `pcn-explorer ${health.version} · ${slots}`);
     banner.clear("server-down");
   } catch (error) {

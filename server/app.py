@@ -74,6 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         logger.info("serving checkpoints from %s, runs from %s", settings.checkpoints_dir, settings.store_path)
+        await anyio.to_thread.run_sync(services.start_viewer)
         yield
         await anyio.to_thread.run_sync(services.close)
 

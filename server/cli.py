@@ -29,6 +29,13 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
         default=REPO_ROOT / "docs" / "results" / "data",
         help="folder of `pcn compare` results shown as baseline fronts",
     )
+    p.add_argument(
+        "--viser-port",
+        type=int,
+        default=8080,
+        help="port of the viser 3-D view started beside the server (loopback hosts only)",
+    )
+    p.add_argument("--no-viser", action="store_true", help="do not start the 3-D view")
     limits = p.add_argument_group("limits")
     limits.add_argument("--max-rollouts", type=int, default=4, help="rollouts at once (past it: busy)")
     limits.add_argument("--max-training-runs", type=int, default=2, help="training runs started here at once")
@@ -54,6 +61,7 @@ def run_serve(args: argparse.Namespace) -> int:
             max_concurrent_rollouts=args.max_rollouts,
             max_training_runs=args.max_training_runs,
             max_horizon=args.max_horizon,
+            viser_port=None if args.no_viser else args.viser_port,
         )
         settings.check_binding()
     except (InsecureBindingError, ValidationError) as exc:

@@ -37,6 +37,7 @@ class HealthResponse(_Out):
     rollouts: Capacity
     training_runs: Capacity
     auth_required: bool
+    viser_url: str | None = Field(None, description="the 3-D view started beside this server, if any")
 
 
 # ----------------------------------------------------------------------------- checkpoints

@@ -75,6 +75,9 @@ class Settings(BaseModel):
     shutdown_grace_seconds: float = Field(default=20.0, ge=0)
     """How long shutdown waits for stopped trainers to save their checkpoints before killing them."""
     torch_threads: int = Field(default=1, ge=1)
+    viser_port: int | None = Field(default=None, ge=0, le=65535)
+    """Start the viser 3-D view beside the server on this port (0: any free one; None: not at all).
+    Only on a loopback host: viser has no authentication, so a token could not protect it."""
     """Torch intra-op threads: these small networks are fastest single-threaded, and concurrent
     rollouts already run in parallel threads."""
 

@@ -20,4 +20,5 @@ def health(services: ServicesDep) -> HealthResponse:
         rollouts=Capacity(active=services.runner.active, capacity=services.runner.capacity),
         training_runs=Capacity(active=services.launcher.active, capacity=services.launcher.capacity),
         auth_required=services.settings.token is not None,
+        viser_url=None if services.viewer is None else services.viewer.url,
     )

@@ -278,3 +278,33 @@ def test_stop_frees_the_port_and_every_thread(checkpoints_dir: Path) -> None:
     with socket.socket() as probe:
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         probe.bind(("127.0.0.1", port))  # raises if anything still listens there
+
+
+def test_the_server_starts_the_view_beside_itself_and_links_it(checkpoints_dir: Path, tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    settings = Settings(
+        checkpoints_dir=checkpoints_dir,
+        store_path=tmp_path / "store.sqlite",
+        frontend_dir=tmp_path / "none",
+        allowed_hosts=["testserver"],
+        viser_port=0,
+    )
+    with TestClient(create_app(settings)) as client:
+        url = client.get("/api/health").json()["viser_url"]
+        assert url is not None and url.startswith("http://127.0.0.1:")
+        _, body = _get(url)
+        assert "<html" in body.lower()
+    with pytest.raises(OSError):  # the view stopped with the server
+        urllib.request.urlopen(url, timeout=2)
+    without = Settings(
+        checkpoints_dir=checkpoints_dir,
+        store_path=tmp_path / "store.sqlite",
+        frontend_dir=tmp_path / "none",
+        allowed_hosts=["testserver"],
+    )
+    with TestClient(create_app(without)) as client:
+        assert client.get("/api/health").json()["viser_url"] is None
