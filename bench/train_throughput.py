@@ -33,8 +33,15 @@ import numpy as np
 import torch
 
 ENV_ID = "mo-lunar-lander-continuous-deterministic-v0"
-HYPER = {"batch_size": 256, "hidden_dim": 64, "num_er_episodes": 20, "num_step_episodes": 10,
-         "num_model_updates": 50, "max_buffer_size": 100, "learning_rate": 1e-3}
+HYPER = {
+    "batch_size": 256,
+    "hidden_dim": 64,
+    "num_er_episodes": 20,
+    "num_step_episodes": 10,
+    "num_model_updates": 50,
+    "max_buffer_size": 100,
+    "learning_rate": 1e-3,
+}
 MAX_RETURN = [100.0, 150.0, 0.0, 0.0]
 SCALING = [0.01, 0.01, 0.01, 0.01, 0.001]
 REF_POINT = [-101.0, -1001.0, -101.0, -101.0]
@@ -59,9 +66,19 @@ def this_pcn(steps: int, seed: int) -> float:
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
-    config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0, max_return=MAX_RETURN,
-                           scaling_factor=SCALING, noise_strategy="gaussian", noise_start=0.1, exploration_cutoff=0,
-                           torch_threads=1, **HYPER)
+    config = preset_config(
+        ENV_ID,
+        total_timesteps=steps,
+        seed=seed,
+        eval_every=0,
+        max_return=MAX_RETURN,
+        scaling_factor=SCALING,
+        noise_strategy="gaussian",
+        noise_start=0.1,
+        exploration_cutoff=0,
+        torch_threads=1,
+        **HYPER,
+    )
     trainer = PCNTrainer(config)
     start = time.perf_counter()
     result = trainer.train()
@@ -79,9 +96,17 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
     env, eval_env = mo_gym.make(ENV_ID), mo_gym.make(ENV_ID)
     np.random.seed(seed)  # its continuous noise comes from the global generator
     torch.manual_seed(seed)
-    agent_ = PCN(env, scaling_factor=np.array(SCALING), learning_rate=HYPER["learning_rate"],
-                 batch_size=HYPER["batch_size"], hidden_dim=HYPER["hidden_dim"], noise=0.1, log=False, seed=seed,
-                 device="cpu")
+    agent_ = PCN(
+        env,
+        scaling_factor=np.array(SCALING),
+        learning_rate=HYPER["learning_rate"],
+        batch_size=HYPER["batch_size"],
+        hidden_dim=HYPER["hidden_dim"],
+        noise=0.1,
+        log=False,
+        seed=seed,
+        device="cpu",
+    )
     if training_only:
         agent_.evaluate = lambda *a, **k: ([], None, None)  # type: ignore[method-assign]
         agent_.save = lambda *a, **k: None  # type: ignore[method-assign]
@@ -91,10 +116,16 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
         os.chdir(workdir)
         try:
             start = time.perf_counter()
-            agent_.train(total_timesteps=steps, eval_env=eval_env, ref_point=np.array(REF_POINT),
-                         num_er_episodes=HYPER["num_er_episodes"], num_step_episodes=HYPER["num_step_episodes"],
-                         num_model_updates=HYPER["num_model_updates"], max_return=np.array(MAX_RETURN),
-                         max_buffer_size=HYPER["max_buffer_size"])
+            agent_.train(
+                total_timesteps=steps,
+                eval_env=eval_env,
+                ref_point=np.array(REF_POINT),
+                num_er_episodes=HYPER["num_er_episodes"],
+                num_step_episodes=HYPER["num_step_episodes"],
+                num_model_updates=HYPER["num_model_updates"],
+                max_return=np.array(MAX_RETURN),
+                max_buffer_size=HYPER["max_buffer_size"],
+            )
             elapsed = time.perf_counter() - start
         finally:
             os.chdir(cwd)
@@ -118,10 +149,18 @@ def main() -> None:
     print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, torch threads 1", flush=True)
     random_rate = measure("random-action stepping", random_stepping, args.steps, args.repeats)
     ours = measure("pcn-explorer PCN", this_pcn, args.steps, args.repeats)
-    theirs = measure("morl-baselines PCN (as shipped, log=False)",
-                     lambda s, seed: morl_baselines_pcn(s, seed, training_only=False), args.steps, args.repeats)
-    theirs_train = measure("morl-baselines PCN (eval/save patched out)",
-                           lambda s, seed: morl_baselines_pcn(s, seed, training_only=True), args.steps, args.repeats)
+    theirs = measure(
+        "morl-baselines PCN (as shipped, log=False)",
+        lambda s, seed: morl_baselines_pcn(s, seed, training_only=False),
+        args.steps,
+        args.repeats,
+    )
+    theirs_train = measure(
+        "morl-baselines PCN (eval/save patched out)",
+        lambda s, seed: morl_baselines_pcn(s, seed, training_only=True),
+        args.steps,
+        args.repeats,
+    )
     ratios = {
         "ours_vs_morl_baselines": ours / theirs,
         "ours_vs_morl_baselines_training_only": ours / theirs_train,
@@ -132,8 +171,15 @@ def main() -> None:
     print(f"ratio pcn-explorer / morl-baselines (training only):   {training_only:.1f}x")
     print(f"ratio pcn-explorer / random stepping:                  {ratios['ours_vs_random_stepping']:.2f}")
     if args.json:
-        figures = {"steps": args.steps, "repeats": args.repeats, "random": random_rate, "ours": ours,
-                   "morl_baselines": theirs, "morl_baselines_training_only": theirs_train, **ratios}
+        figures = {
+            "steps": args.steps,
+            "repeats": args.repeats,
+            "random": random_rate,
+            "ours": ours,
+            "morl_baselines": theirs,
+            "morl_baselines_training_only": theirs_train,
+            **ratios,
+        }
         args.json.write_text(json.dumps(figures, indent=2))
 
 

@@ -161,8 +161,9 @@ def test_pickle_payload_renamed_to_weights_never_executes(copy: Path, tmp_path: 
 
 def test_cli_reports_a_broken_checkpoint_in_one_line(copy: Path) -> None:
     edit_meta(copy, lambda m: m.update(format_version=99))
-    proc = subprocess.run([sys.executable, "-m", "agent.cli", "eval", str(copy)], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "agent.cli", "eval", str(copy)], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "format_version" in lines[0] and "Traceback" not in proc.stderr

@@ -23,15 +23,40 @@ def test_help_lists_the_subcommands() -> None:
     for command in ("train", "eval", "serve"):
         assert command in proc.stdout
     train_help = pcn("train", "--help").stdout
-    for flag in ("--learning-rate", "--batch-size", "--hidden-dim", "--num-er-episodes", "--num-step-episodes",
-                 "--num-model-updates", "--max-buffer-size", "--noise-strategy", "--exploration-cutoff"):
+    for flag in (
+        "--learning-rate",
+        "--batch-size",
+        "--hidden-dim",
+        "--num-er-episodes",
+        "--num-step-episodes",
+        "--num-model-updates",
+        "--max-buffer-size",
+        "--noise-strategy",
+        "--exploration-cutoff",
+    ):
         assert flag in train_help
 
 
 def test_train_writes_checkpoint_and_run_then_eval_json_matches(tmp_path: Path) -> None:
     out, store_path = tmp_path / "ck", tmp_path / "store.sqlite"
-    proc = pcn("train", "--env", "ccdst-v0", "--steps", "400", "--seed", "1", "--out", str(out),
-               "--store", str(store_path), "--run-id", "r1", "--no-progress", "--learning-rate", "0.005")
+    proc = pcn(
+        "train",
+        "--env",
+        "ccdst-v0",
+        "--steps",
+        "400",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--store",
+        str(store_path),
+        "--run-id",
+        "r1",
+        "--no-progress",
+        "--learning-rate",
+        "0.005",
+    )
     assert proc.returncode == 0, proc.stderr
     assert (out / "model.safetensors").is_file()
     run = RunStore(store_path).get_run("r1")

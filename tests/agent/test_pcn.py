@@ -21,8 +21,10 @@ def test_collection_is_lock_step_one_forward_pass_per_step() -> None:
     trainer.collect(trainer.num_envs, commands=None)  # fill the buffer
     calls: list[int] = []
     trainer.model.register_forward_hook(lambda module, inputs, output: calls.append(inputs[0].shape[0]))
-    commands = (np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
-                np.full(trainer.num_envs, 3.0, np.float32))
+    commands = (
+        np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
+        np.full(trainer.num_envs, 3.0, np.float32),
+    )
     steps_before = trainer.global_step
     returns = trainer.collect(trainer.num_envs, commands)
     env_steps = trainer.global_step - steps_before
@@ -83,9 +85,17 @@ def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
 def test_discrete_environment_trains_with_cross_entropy() -> None:
     import mo_gymnasium  # noqa: F401  (registers deep-sea-treasure-v0)
 
-    trainer = PCNTrainer(preset_config("deep-sea-treasure-v0", total_timesteps=600, seed=0, eval_every=0,
-                                       max_return=[124.0, 0.0], scaling_factor=[0.1, 0.1, 0.01],
-                                       ref_point=[0.0, -50.0]))
+    trainer = PCNTrainer(
+        preset_config(
+            "deep-sea-treasure-v0",
+            total_timesteps=600,
+            seed=0,
+            eval_every=0,
+            max_return=[124.0, 0.0],
+            scaling_factor=[0.1, 0.1, 0.01],
+            ref_point=[0.0, -50.0],
+        )
+    )
     assert not trainer.continuous and trainer.exploration is None
     result = trainer.train()
     assert result.steps >= 600 and result.metrics["hypervolume"] > 0

@@ -43,8 +43,14 @@ def test_frames_when_asked_and_early_close(ccdst_checkpoint: Path) -> None:
 
 @pytest.mark.parametrize(
     ("desired", "horizon", "message"),
-    [([1.0], 3, "needs 2 values"), ([np.nan, 1.0], 3, "finite"), ([1.0, np.inf], 3, "finite"),
-     ([1.0, 1.0], 0, "positive integer"), ([1.0, 1.0], -2, "positive integer"), ([1.0, 1.0], 2.5, "positive integer")],
+    [
+        ([1.0], 3, "needs 2 values"),
+        ([np.nan, 1.0], 3, "finite"),
+        ([1.0, np.inf], 3, "finite"),
+        ([1.0, 1.0], 0, "positive integer"),
+        ([1.0, 1.0], -2, "positive integer"),
+        ([1.0, 1.0], 2.5, "positive integer"),
+    ],
 )
 def test_bad_commands_are_rejected(ccdst_checkpoint: Path, desired: list[float], horizon: float, message: str) -> None:
     checkpoint = load_checkpoint(ccdst_checkpoint)

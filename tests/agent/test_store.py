@@ -24,7 +24,10 @@ def test_runs_metrics_and_fronts_round_trip(tmp_path: Path) -> None:
     assert record.config == {"seed": 1}
     rows = store.metrics(run)
     assert [(r.step, r.name, r.value) for r in rows] == [
-        (10, "train/loss", 0.5), (10, "eval/hypervolume", None), (20, "train/loss", 0.25)]
+        (10, "train/loss", 0.5),
+        (10, "eval/hypervolume", None),
+        (20, "train/loss", 0.25),
+    ]
     assert [r.name for r in store.metrics(run, after_id=rows[0].id)] == ["eval/hypervolume", "train/loss"]
     assert store.fronts(run)[0].points == [{"achieved_return": [-1.0, 1.0]}]
     store.finish_run(run, "finished", checkpoint="/x")
@@ -38,8 +41,10 @@ def test_store_uses_wal_and_a_reader_sees_another_process_write(tmp_path: Path) 
     path = tmp_path / "s.sqlite"
     store = RunStore(path)
     assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    code = (f"from agent.store import RunStore; s = RunStore({str(path)!r}); r = s.create_run('e', {{}}, run_id='x');"
-            "s.log_metrics(r, 1, {'a': 1.0})")
+    code = (
+        f"from agent.store import RunStore; s = RunStore({str(path)!r}); r = s.create_run('e', {{}}, run_id='x');"
+        "s.log_metrics(r, 1, {'a': 1.0})"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
     assert [r.id for r in store.list_runs()] == ["x"]
     assert store.metrics("x")[0].value == 1.0

@@ -36,6 +36,8 @@ CHROMIUM_ARGS = [
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
 ]
+
+
 @dataclass
 class PageProblems:
     """Console errors and uncaught exceptions of one page."""
