@@ -26,11 +26,9 @@ def free_port() -> int:
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
 def test_make_demo_serves_the_dashboard_and_the_bundled_checkpoints(tmp_path: Path) -> None:
     port = free_port()
-    env = {**os.environ, "PCN_STORE": str(tmp_path / "store.sqlite")}
     proc = subprocess.Popen(
         ["make", "-s", "demo", f"PORT={port}", f"STORE={tmp_path / 'store.sqlite'}"],
         cwd=ROOT,
-        env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         start_new_session=True,
