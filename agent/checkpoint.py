@@ -45,6 +45,12 @@ class CheckpointError(ValueError):
     """A checkpoint folder that cannot be loaded; the message names the file and the field."""
 
 
+def _known_format_version(value: int) -> int:
+    if value != FORMAT_VERSION:
+        raise ValueError(f"unknown format_version {value}; this pcn-explorer reads version {FORMAT_VERSION}")
+    return value
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -102,12 +108,7 @@ class CheckpointMeta(_Strict):
     created: str
     weights_sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
 
-    @field_validator("format_version")
-    @classmethod
-    def _known_version(cls, value: int) -> int:
-        if value != FORMAT_VERSION:
-            raise ValueError(f"unknown format_version {value}; this pcn-explorer reads version {FORMAT_VERSION}")
-        return value
+    _known_version = field_validator("format_version")(_known_format_version)
 
     @field_validator("scaling_factor", "max_return", "ref_point")
     @classmethod
@@ -131,12 +132,7 @@ class FrontFile(_Strict):
     format_version: int
     points: list[FrontPoint]
 
-    @field_validator("format_version")
-    @classmethod
-    def _known_version(cls, value: int) -> int:
-        if value != FORMAT_VERSION:
-            raise ValueError(f"unknown format_version {value}; this pcn-explorer reads version {FORMAT_VERSION}")
-        return value
+    _known_version = field_validator("format_version")(_known_format_version)
 
 
 @dataclass
