@@ -52,6 +52,9 @@ class PCNConfig:
     None: 0.1 everywhere."""
     horizon_decrement: float = 2.0
     """How much shorter than the chosen episode the next command's horizon is."""
+    command_per_episode: bool = True
+    """Each episode of an iteration gets its own command; False gives every episode of an iteration
+    the same one, as the original PCN does."""
     crowding_threshold: float = 0.2
     """Episodes whose crowding distance is at most this are penalised when pruning."""
     tanh_output: bool | None = None

@@ -258,6 +258,17 @@ class PCNTrainer:
         self.optimizer.step()
         return float(loss.detach())
 
+    def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
+        """One command per environment, or one for all of them (the original PCN) if so configured."""
+        config = self.config
+        count = self.num_envs if config.command_per_episode else 1
+        returns, horizons = choose_commands(
+            self.buffer, count, config.num_er_episodes, self.rng, self.max_return, config.horizon_decrement
+        )
+        if count == 1:
+            returns, horizons = np.repeat(returns, self.num_envs, axis=0), np.repeat(horizons, self.num_envs)
+        return returns, horizons
+
     # ------------------------------------------------------------------ evaluation
     def evaluation_commands(self) -> list[tuple[np.ndarray, float]]:
         """The non-dominated returns of the buffer (with their horizons) as commands; the most spread
@@ -309,14 +320,7 @@ class PCNTrainer:
                 iteration_start = time.perf_counter()
                 steps_before = self.global_step
                 losses = [self.update() for _ in range(config.num_model_updates)]
-                commands = choose_commands(
-                    self.buffer,
-                    self.num_envs,
-                    config.num_er_episodes,
-                    self.rng,
-                    self.max_return,
-                    config.horizon_decrement,
-                )
+                commands = self.next_commands()
                 returns = self.collect(self.num_envs, commands)
                 elapsed = time.perf_counter() - iteration_start
                 metrics = self._iteration_metrics(losses, commands, returns, steps_before, elapsed)

@@ -102,3 +102,15 @@ def test_discrete_environment_trains_with_cross_entropy() -> None:
     actions = trainer.buffer.episodes[0].actions
     assert actions.dtype == np.int64
     trainer.close()
+
+
+def test_one_command_per_episode_or_one_for_the_whole_iteration() -> None:
+    for per_episode in (True, False):
+        trainer = tiny_trainer(command_per_episode=per_episode)
+        for _ in range(3):
+            trainer.collect(trainer.num_envs, commands=None)
+        returns, horizons = trainer.next_commands()
+        assert returns.shape == (trainer.num_envs, 2) and horizons.shape == (trainer.num_envs,)
+        distinct = len({tuple(r) for r in returns.tolist()})
+        assert (distinct > 1) if per_episode else (distinct == 1 and len(set(horizons.tolist())) == 1)
+        trainer.close()
