@@ -44,8 +44,8 @@ class StoreCallback(Callback):
         self._last_flush = 0.0
 
     def _flush(self) -> None:
-        for step, metrics in self._pending:
-            self.store.log_metrics(self.run_id, step, metrics)
+        if self._pending:
+            self.store.log_metrics_many(self.run_id, self._pending)
         self._pending.clear()
         self._last_flush = time.monotonic()
 

@@ -164,7 +164,8 @@ def _finite_list(values: np.ndarray) -> list[float | None]:
 
 def describe_spaces(env: gym.Env, objective_names: list[str]) -> dict[str, Any]:
     obs_space = env.observation_space
-    assert isinstance(obs_space, gym.spaces.Box), "PCN needs a Box observation space"
+    if not isinstance(obs_space, gym.spaces.Box):
+        raise TypeError(f"PCN needs a Box observation space, got {obs_space}")
     act = env.action_space
     action: dict[str, Any]
     if isinstance(act, gym.spaces.Box):

@@ -134,8 +134,14 @@ class RunStore:
             )
 
     def log_metrics(self, run_id: str, step: int, values: dict[str, float]) -> None:
+        self.log_metrics_many(run_id, [(step, values)])
+
+    def log_metrics_many(self, run_id: str, batches: list[tuple[int, dict[str, float]]]) -> None:
+        """Several steps' metrics in one transaction (one connection, one commit)."""
         now = time.time()
-        rows = [(run_id, int(step), name, _finite_or_none(v), now) for name, v in values.items()]
+        rows = [
+            (run_id, int(step), name, _finite_or_none(v), now) for step, values in batches for name, v in values.items()
+        ]
         with self._connect() as conn:
             conn.executemany("INSERT INTO metrics (run, step, name, value, time) VALUES (?, ?, ?, ?, ?)", rows)
 

@@ -475,8 +475,8 @@ class _SweepStoreWriter:
 
     def on_trial_result(self, iteration: int, trials: list, trial: Any, result: dict, **info: Any) -> None:
         run_id = self.runs.get(trial.trial_id) or self._open_run(trial)
-        for step, metrics in result.get("train", []):
-            self.store.log_metrics(run_id, step, {f"train/{k}": v for k, v in metrics.items()})
+        train = [(step, {f"train/{k}": v for k, v in metrics.items()}) for step, metrics in result.get("train", [])]
+        self.store.log_metrics_many(run_id, train)  # one transaction per report, not one per row
         for step, metrics, points in result.get("evals", []):
             self.store.log_metrics(run_id, step, {f"eval/{k}": v for k, v in metrics.items()})
             self.store.log_front(run_id, step, points)

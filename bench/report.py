@@ -78,6 +78,13 @@ def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
     return lines
 
 
+def save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path | None:
     with_curves = {a: runs for a, runs in by_algorithm.items() if any(r["curve"] for r in runs)}
     if not with_curves:
@@ -100,11 +107,7 @@ def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Pa
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(f"{ENV_LABELS.get(env, env)}: evaluation during training (one line per seed)")
-    fig.tight_layout()
-    path = out / f"{env}-curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / f"{env}-curves.png")
 
 
 def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path:
@@ -125,11 +128,7 @@ def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Pa
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{ENV_LABELS.get(env, env)}: achieved returns (first two objectives)")
-    fig.tight_layout()
-    path = out / f"{env}-fronts.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, out / f"{env}-fronts.png")
 
 
 def main() -> None:
