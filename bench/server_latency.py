@@ -178,8 +178,8 @@ async def stream(ws: ClientConnection, command: Command, frames: bool = False) -
         while True:
             message = await receive(ws)
             kind = message["type"]
-            if kind == "step":
-                steps += 1
+            if kind == "steps":
+                steps += len(message["steps"])
                 first_step = first_step or time.perf_counter() - started
             elif kind == "frame":
                 frame_count += 1

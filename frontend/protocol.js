@@ -7,7 +7,7 @@
 
 // BEGIN PROTOCOL
 export const PROTOCOL = {
-  "version": 1,
+  "version": 2,
   "client": {
     "start": [
       "checkpoint",
@@ -28,16 +28,8 @@ export const PROTOCOL = {
       "max_horizon",
       "max_rollout_steps"
     ],
-    "step": [
-      "t",
-      "observation",
-      "action",
-      "reward",
-      "accrued_return",
-      "desired_return",
-      "desired_horizon",
-      "terminated",
-      "truncated"
+    "steps": [
+      "steps"
     ],
     "frame": [
       "t",
@@ -58,6 +50,19 @@ export const PROTOCOL = {
     "error": [
       "code",
       "message"
+    ]
+  },
+  "records": {
+    "step": [
+      "t",
+      "observation",
+      "action",
+      "reward",
+      "accrued_return",
+      "desired_return",
+      "desired_horizon",
+      "terminated",
+      "truncated"
     ]
   }
 };
@@ -91,13 +96,22 @@ export function parseServerMessage(text) {
   }
   const known = message && PROTOCOL.server[message.type];
   if (!known) throw new ProtocolMismatch(`the server sent an unknown message type ${JSON.stringify(message?.type)}`);
-  const missing = known.filter((name) => !(name in message));
-  const extra = Object.keys(message).filter((name) => name !== "type" && !known.includes(name));
-  if (missing.length || extra.length) {
-    const parts = [missing.length && `missing ${missing.join(", ")}`, extra.length && `unexpected ${extra.join(", ")}`];
-    throw new ProtocolMismatch(`${message.type} message does not match this page: ${parts.filter(Boolean).join("; ")}`);
+  checkFields(`${message.type} message`, message, known);
+  if (message.type === "steps") {
+    if (!Array.isArray(message.steps) || !message.steps.length) throw new ProtocolMismatch("steps message without steps");
+    for (const step of message.steps) checkFields("step in a steps message", step, PROTOCOL.records.step);
   }
   return message;
+}
+
+function checkFields(what, object, known) {
+  if (!object || typeof object !== "object") throw new ProtocolMismatch(`${what} is not an object`);
+  const missing = known.filter((name) => !(name in object));
+  const extra = Object.keys(object).filter((name) => name !== "type" && !known.includes(name));
+  if (missing.length || extra.length) {
+    const parts = [missing.length && `missing ${missing.join(", ")}`, extra.length && `unexpected ${extra.join(", ")}`];
+    throw new ProtocolMismatch(`${what} does not match this page: ${parts.filter(Boolean).join("; ")}`);
+  }
 }
 
 /** Plain-language text for each error code of the protocol (the server's message follows it). */
@@ -119,8 +133,9 @@ export const ERROR_TEXT = {
  * One websocket to /ws/rollout that reconnects by itself.
  *
  * Events (subscribe with `on(name, handler)`): "state" ({state, attempt, delay}) with state one of
- * connecting, open, reconnecting; "hello", "step", "frame", "done", "error" with the server's
- * message; "lost" when the connection drops while a rollout is running.
+ * connecting, open, reconnecting; "hello", "frame", "done", "error" with the server's message;
+ * "step" with each step of a `steps` message, in order; "lost" when the connection drops while a
+ * rollout is running.
  */
 export class RolloutClient {
   constructor({ url = defaultSocketUrl(), maxDelayMs = 10_000 } = {}) {
@@ -174,6 +189,11 @@ export class RolloutClient {
       for (const resolve of this.waiters.splice(0)) resolve(message);
     }
     if (message.type === "done" || (message.type === "error" && this.running)) this.running = false;
+    if (message.type === "steps") {
+      // The server batches consecutive steps into one message; the page handles them one by one.
+      for (const step of message.steps) this.emit("step", step);
+      return;
+    }
     this.emit(message.type, message);
   }
 

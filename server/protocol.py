@@ -1,15 +1,22 @@
 """The rollout websocket's wire protocol: every message, defined once.
 
 Each message is a JSON text frame with a `type` tag. The client sends `start` and `stop`; the
-server sends `hello` on connect, then `step` (and `frame`) messages and one `done` per rollout,
+server sends `hello` on connect, then `steps` (and `frame`) messages and one `done` per rollout,
 and `error` whenever something is wrong (the connection stays open and usable).
+
+- A `steps` message carries one or more consecutive environment steps, in order. The first step
+  of a rollout always comes alone (so it shows at once); after that a message holds the steps that
+  are ready: at most `MAX_STEPS_PER_MESSAGE`, none held back longer than `MAX_STEP_DELAY` seconds,
+  and every pending step is sent before a `frame`, before a paced pause and before `done`. A paced
+  rollout (`fps` set) therefore sends one step per message. (Version 1 sent a `step` message per
+  step; one websocket frame per step cost more than the lander's own step.)
 
 - `start` begins a rollout of a checkpoint for a command. A `start` while a rollout is running
   stops that one first: its `done` (reason "stopped") arrives before the new rollout's first step.
 - `stop` ends the running rollout within one environment step; its `done` follows. A `stop` with
   nothing running is ignored.
 - Frames are JPEG, base64-encoded in a JSON `frame` message (one `<img src="data:...">` away from
-  the screen), sent after the `step` of the same `t`, every `frame_every`-th step and at most
+  the screen), sent after the `steps` message holding the step of the same `t`, every `frame_every`-th step and at most
   `frame_fps` times a second; the last step's frame is always sent.
 
 The frontend mirrors this module in frontend/protocol.js; `describe_protocol()` (printed by
@@ -26,8 +33,10 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from server.jsonsafe import CommandValue, Horizon, JsonFloat
 
-PROTOCOL_VERSION = 1
-MAX_MESSAGE_BYTES = 64 * 1024
+PROTOCOL_VERSION = 2
+MAX_MESSAGE_BYTES = 64 * 1024  # of a client message
+MAX_STEPS_PER_MESSAGE = 64
+MAX_STEP_DELAY = 0.02  # seconds a ready step may wait for others to share its message
 
 ErrorCode = Literal[
     "bad_json",  # the frame is not a JSON object (or not text)
@@ -87,10 +96,10 @@ class HelloMessage(_Message):
     max_rollout_steps: int
 
 
-class StepMessage(_Message):
-    """One environment step: what the policy saw and did, and the command left after it."""
+class Step(_Message):
+    """One environment step (an element of a `steps` message): what the policy saw and did, and
+    the command left after it."""
 
-    type: Literal["step"] = "step"
     t: int = Field(description="0-based step index")
     observation: list[JsonFloat]
     action: list[JsonFloat]
@@ -100,6 +109,13 @@ class StepMessage(_Message):
     desired_horizon: JsonFloat = Field(description="the remaining desired horizon after this step")
     terminated: bool
     truncated: bool
+
+
+class StepsMessage(_Message):
+    """Consecutive environment steps of the running rollout, oldest first."""
+
+    type: Literal["steps"] = "steps"
+    steps: list[Step] = Field(min_length=1, max_length=MAX_STEPS_PER_MESSAGE)
 
 
 class FrameMessage(_Message):
@@ -135,11 +151,13 @@ class ErrorMessage(_Message):
 
 
 ServerMessage = Annotated[
-    HelloMessage | StepMessage | FrameMessage | DoneMessage | ErrorMessage, Field(discriminator="type")
+    HelloMessage | StepsMessage | FrameMessage | DoneMessage | ErrorMessage, Field(discriminator="type")
 ]
 
 CLIENT_MESSAGES: tuple[type[_Message], ...] = (StartMessage, StopMessage)
-SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepMessage, FrameMessage, DoneMessage, ErrorMessage)
+SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepsMessage, FrameMessage, DoneMessage, ErrorMessage)
+# Objects nested in messages (by name): their fields are part of the protocol too.
+RECORDS: dict[str, type[_Message]] = {"step": Step}
 _client_adapter: TypeAdapter[StartMessage | StopMessage] = TypeAdapter(ClientMessage)
 
 
@@ -186,11 +204,13 @@ def _fields(model: type[BaseModel]) -> list[str]:
 
 
 def describe_protocol() -> dict[str, Any]:
-    """Version and field names of every message: what the frontend's mirror must match."""
+    """Version and field names of every message and nested record: what the frontend's mirror
+    must match."""
     return {
         "version": PROTOCOL_VERSION,
         "client": {model.model_fields["type"].default: _fields(model) for model in CLIENT_MESSAGES},
         "server": {model.model_fields["type"].default: _fields(model) for model in SERVER_MESSAGES},
+        "records": {name: _fields(model) for name, model in RECORDS.items()},
     }
 
 

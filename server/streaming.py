@@ -1,9 +1,9 @@
 """Streaming one rollout from a worker thread to a websocket: messages, frames, pacing, hand-over.
 
 `stream_rollout` runs in a rollout thread (see server/rollouts.py). It drives
-`agent.rollout.rollout`, turns each step into a `step` message (and, when due, a JPEG `frame`),
-and hands the serialised text to a `MessageChannel`, which the connection's event-loop task
-drains into the socket. The thread checks for a stop after every environment step.
+`agent.rollout.rollout`, batches the steps into `steps` messages (and, when due, renders a JPEG
+`frame`), and hands the serialised text to a `MessageChannel`, which the connection's event-loop
+task drains into the socket. The thread checks for a stop after every environment step.
 """
 
 from __future__ import annotations
@@ -27,7 +27,16 @@ from agent.checkpoint import Checkpoint
 from agent.rollout import StepRecord, rollout
 from server.commands import Command
 from server.jsonsafe import finite_list, finite_or_none, finite_vectors
-from server.protocol import DoneMessage, DoneReason, ErrorMessage, FrameMessage, StartMessage, StepMessage
+from server.protocol import (
+    MAX_STEP_DELAY,
+    MAX_STEPS_PER_MESSAGE,
+    DoneMessage,
+    DoneReason,
+    ErrorMessage,
+    FrameMessage,
+    StartMessage,
+    Step,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -42,56 +51,36 @@ class MessageChannel:
     """Carries serialised messages from a rollout thread to the event loop, with backpressure.
 
     The thread may run `capacity` messages ahead of the consumer; past that `put` waits. Once the
-    channel is closed (the client left) `put` returns False at once and the thread stops.
-
-    Waking the event loop from the thread (`call_soon_threadsafe`, a write to the loop's self-pipe
-    and a GIL hand-over) cost more than the rollout itself on cheap environments, so the thread
-    wakes it once per batch: when `batch` messages are pending, when the oldest has waited
-    `max_delay` seconds, when asked to (`flush=True`, e.g. the first step), and before anything
-    that blocks the thread (pacing, backpressure, the end of the stream).
+    channel is closed (the client left) `put` returns False at once and the thread stops. A put
+    wakes the consumer only if it is waiting: steps are batched into messages before they get here
+    (`StepBatch`), so there is one wake-up per batch, not per environment step.
     """
 
     _END = object()
 
-    def __init__(
-        self, loop: asyncio.AbstractEventLoop, capacity: int = 64, batch: int = 32, max_delay: float = 0.02
-    ) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop, capacity: int = 16) -> None:
         self._loop = loop
-        self._batch = min(batch, capacity)
-        self._max_delay = max_delay
         self._items: deque[Any] = deque()
-        self._oldest = 0.0
         self._lock = threading.Lock()
         self._waiter: asyncio.Future[None] | None = None
         self._credits = threading.Semaphore(capacity)
         self._closed = threading.Event()
 
-    def put(self, text: str, flush: bool = False) -> bool:
+    def put(self, text: str) -> bool:
         """Queue one message (worker thread); False if the channel is closed."""
-        if not self._credits.acquire(blocking=False):
-            self.flush()  # let the consumer drain before waiting for it
-            while not self._credits.acquire(timeout=0.05):
-                if self._closed.is_set():
-                    return False
-        return not self._closed.is_set() and self._push(text, flush)
+        while not self._credits.acquire(timeout=0.05):
+            if self._closed.is_set():
+                return False
+        return not self._closed.is_set() and self._push(text)
 
     def finish(self) -> None:
         """Mark the end of the stream (worker thread)."""
-        self._push(self._END, flush=True)
+        self._push(self._END)
 
-    def flush(self) -> bool:
-        """Wake the consumer if messages are pending (worker thread, before it blocks)."""
-        return self._push(None, flush=True)
-
-    def _push(self, item: Any, flush: bool) -> bool:
-        now = time.monotonic()
+    def _push(self, item: Any) -> bool:
         with self._lock:
-            if item is not None:
-                if not self._items:
-                    self._oldest = now
-                self._items.append(item)
-            due = flush or len(self._items) >= self._batch or now - self._oldest >= self._max_delay
-            if not (due and self._items and self._waiter is not None):
+            self._items.append(item)
+            if self._waiter is None:
                 return True
             waiter, self._waiter = self._waiter, None
         try:
@@ -149,11 +138,10 @@ class _Pacer:
         self.interval = 0.0 if fps is None else 1.0 / fps
         self.next_step = time.monotonic()
 
-    def wait(self, stop: threading.Event, channel: MessageChannel) -> bool:
+    def wait(self, stop: threading.Event) -> bool:
         """Wait until the next step is due; True if stop was requested (before or while waiting)."""
         if not self.interval:
             return stop.is_set()
-        channel.flush()  # what was sent so far must not wait for the pause to end
         self.next_step += self.interval
         return stop.wait(max(0.0, self.next_step - time.monotonic()))
 
@@ -171,12 +159,11 @@ def encode_frame(t: int, frame: np.ndarray, options: FrameOptions) -> FrameMessa
 
 
 def step_fields(record: StepRecord) -> dict[str, Any]:
-    """The fields of a record's StepMessage, JSON-safe (non-finite values as None)."""
+    """The fields of a record's `Step`, JSON-safe (non-finite values as None)."""
     observation, action, reward, accrued, desired = finite_vectors(
         record.observation, record.action, record.reward, record.accrued_return, record.desired_return
     )
     return {
-        "type": "step",
         "t": record.t,
         "observation": observation,
         "action": action,
@@ -189,8 +176,8 @@ def step_fields(record: StepRecord) -> dict[str, Any]:
     }
 
 
-def step_message(record: StepRecord) -> StepMessage:
-    return StepMessage.model_validate(step_fields(record))
+def step_model(record: StepRecord) -> Step:
+    return Step.model_validate(step_fields(record))
 
 
 # allow_nan=False: a non-finite value that slipped through raises instead of writing `NaN`.
@@ -198,10 +185,47 @@ _step_encoder = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 
 
 def step_json(record: StepRecord) -> str:
-    """The JSON of `step_message(record)` (the same values; a test holds it to that) without
+    """The JSON of `step_model(record)` (the same values; a test holds it to that) without
     building and validating the model: this runs once per streamed step, and the model's
     construction cost as much as a third of a cheap environment's step."""
     return _step_encoder.encode(step_fields(record))
+
+
+def steps_json(steps: list[str]) -> str:
+    """A `steps` message from already encoded steps (the JSON of `StepsMessage(steps=...)`)."""
+    return '{"type":"steps","steps":[' + ",".join(steps) + "]}"
+
+
+class StepBatch:
+    """Encoded steps waiting to share one `steps` message (worker thread).
+
+    `add` returns the message to send when the batch is due: the rollout's first step at once,
+    then whenever `size` steps are pending or the oldest has waited `max_delay` seconds; `take`
+    empties it early (before a frame, a paced pause or the end of the episode).
+    """
+
+    def __init__(self, size: int = MAX_STEPS_PER_MESSAGE, max_delay: float = MAX_STEP_DELAY) -> None:
+        self.size = size
+        self.max_delay = max_delay
+        self._steps: list[str] = []
+        self._oldest = 0.0
+        self._sent_any = False
+
+    def add(self, step: str) -> str | None:
+        now = time.monotonic()
+        if not self._steps:
+            self._oldest = now
+        self._steps.append(step)
+        if not self._sent_any or len(self._steps) >= self.size or now - self._oldest >= self.max_delay:
+            return self.take()
+        return None
+
+    def take(self) -> str | None:
+        """The pending steps as one message (None if there are none)."""
+        if not self._steps:
+            return None
+        message, self._steps, self._sent_any = steps_json(self._steps), [], True
+        return message
 
 
 def stream_rollout(
@@ -262,17 +286,29 @@ def _stream_steps(
             max_steps=max_steps,
         ),
     )
+    batch = StepBatch()
+
+    def send_pending() -> bool:
+        message = batch.take()
+        return message is None or channel.put(message)
+
     try:
         for record in steps:
             achieved, length = record.accrued_return, record.t + 1
-            if not channel.put(step_json(record), flush=record.t == 0):
+            message = batch.add(step_json(record))
+            if message is not None and not channel.put(message):
                 return achieved, length, "stopped"
             if schedule is not None and schedule.due(record.t, record.done):
                 frame = encode_frame(record.t, np.asarray(env.render()), frames)
-                channel.put(frame.model_dump_json(), flush=True)  # a frame is worth showing at once
+                if not (send_pending() and channel.put(frame.model_dump_json())):
+                    return achieved, length, "stopped"
             if record.done:
+                send_pending()
                 return achieved, length, "terminated" if record.terminated else "truncated"
-            if pacer.wait(stop, channel):
+            if pacer.interval and not send_pending():  # what was streamed must not wait for the pause
+                return achieved, length, "stopped"
+            if pacer.wait(stop):
+                send_pending()
                 return achieved, length, "stopped"
     finally:
         steps.close()

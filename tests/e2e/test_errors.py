@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from e2e_helpers import CCDST, result
 
-from server.protocol import DoneMessage, ErrorMessage, HelloMessage, StepMessage
+from server.protocol import DoneMessage, ErrorMessage, HelloMessage, Step, StepsMessage
 
 pytestmark = pytest.mark.e2e
 
@@ -25,7 +25,7 @@ def episode(start: dict[str, Any], achieved: list[float]) -> list[str]:
     """The messages of a two-step CCDST episode for `start`."""
     desired, horizon = start["desired_return"], start["desired_horizon"]
     steps = [
-        StepMessage(
+        Step(
             t=t,
             observation=[0.0, float(t)],
             action=[0.5],
@@ -35,9 +35,10 @@ def episode(start: dict[str, Any], achieved: list[float]) -> list[str]:
             desired_horizon=horizon - t - 1,
             terminated=False,
             truncated=False,
-        ).model_dump_json()
+        )
         for t in range(2)
     ]
+    messages = [StepsMessage(steps=[step]).model_dump_json() for step in steps]  # as the server sends them
     done = DoneMessage(
         checkpoint=start["checkpoint"],
         seed=start["seed"],
@@ -47,7 +48,7 @@ def episode(start: dict[str, Any], achieved: list[float]) -> list[str]:
         length=2,
         reason="terminated",
     )
-    return [*steps, done.model_dump_json()]
+    return [*messages, done.model_dump_json()]
 
 
 class ScriptedSocket:

@@ -38,6 +38,11 @@ def strict_json(text: str) -> Any:
     return json.loads(text, parse_constant=refuse)
 
 
+def steps_of(messages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The steps of a rollout's `steps` messages, in the order they arrived."""
+    return [step for message in messages if message["type"] == "steps" for step in message["steps"]]
+
+
 def receive_until(ws: Any, *types: str, limit: int = 10_000) -> list[dict[str, Any]]:
     """Websocket messages up to and including the first whose type is in `types`."""
     messages = []

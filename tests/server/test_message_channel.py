@@ -1,4 +1,5 @@
-"""The rollout thread's hand-over to the event loop: order, batching, backpressure, closing."""
+"""The rollout thread's hand-over to the event loop (order, backpressure, closing) and the batching
+of steps into `steps` messages."""
 
 from __future__ import annotations
 
@@ -15,8 +16,8 @@ from server_helpers import LANDER, Trained
 
 from agent.checkpoint import load_checkpoint
 from agent.rollout import StepRecord, rollout
-from server.protocol import StepMessage
-from server.streaming import MessageChannel, step_json, step_message
+from server.protocol import Step, StepsMessage
+from server.streaming import MessageChannel, StepBatch, step_json, step_model, steps_json
 
 T = TypeVar("T")
 
@@ -37,11 +38,11 @@ def run_in_fresh_loop(coroutine: Coroutine[Any, Any, T]) -> T:
 
 def test_delivers_everything_in_order_then_ends() -> None:
     async def main() -> list[str]:
-        channel = MessageChannel(asyncio.get_running_loop(), capacity=8, batch=3)
+        channel = MessageChannel(asyncio.get_running_loop(), capacity=8)
 
         def produce() -> None:
             for i in range(100):
-                assert channel.put(str(i), flush=i == 0)
+                assert channel.put(str(i))
             channel.finish()
 
         thread = threading.Thread(target=produce)
@@ -55,7 +56,7 @@ def test_delivers_everything_in_order_then_ends() -> None:
 
 def test_a_slow_consumer_holds_the_producer_back() -> None:
     async def main() -> tuple[int, list[str]]:
-        channel = MessageChannel(asyncio.get_running_loop(), capacity=4, batch=2)
+        channel = MessageChannel(asyncio.get_running_loop(), capacity=4)
         produced = 0
 
         def produce() -> None:
@@ -75,20 +76,6 @@ def test_a_slow_consumer_holds_the_producer_back() -> None:
 
     ahead, received = run_in_fresh_loop(main())
     assert ahead == 4 and received == [str(i) for i in range(20)]
-
-
-def test_a_pending_message_is_delivered_within_max_delay() -> None:
-    async def main() -> float:
-        channel = MessageChannel(asyncio.get_running_loop(), batch=100, max_delay=0.05)
-        getter = asyncio.ensure_future(channel.get())
-        await asyncio.sleep(0)
-        started = time.monotonic()
-        threading.Thread(target=lambda: (channel.put("a"), time.sleep(0.06), channel.put("b"))).start()
-        assert await getter == "a"
-        return time.monotonic() - started
-
-    # "a" is held back (no flush, batch not full) until a put finds it older than max_delay.
-    assert 0.05 <= run_in_fresh_loop(main()) < 0.5
 
 
 def test_closing_releases_a_blocked_producer() -> None:
@@ -111,9 +98,13 @@ def test_step_json_is_the_models_serialisation(trained: Trained) -> None:
     env = checkpoint.make_env()
     records = list(rollout(checkpoint.policy, env, np.array([0.0, 50.0, -5.0, -5.0]), 200, seed=1))
     for record in records:
-        fast, model = step_json(record), step_message(record)
+        fast, model = step_json(record), step_model(record)
         assert json.loads(fast) == json.loads(model.model_dump_json())  # floats spelled alike or not (1e-06, 1e-6)
-        assert StepMessage.model_validate_json(fast) == model
+        assert Step.model_validate_json(fast) == model
+    encoded = [step_json(record) for record in records[:5]]
+    message = StepsMessage.model_validate_json(steps_json(encoded))
+    assert message.steps == [step_model(record) for record in records[:5]]
+    assert json.loads(steps_json(encoded)) == json.loads(message.model_dump_json())
 
 
 def test_step_messages_never_carry_non_finite_values() -> None:
@@ -128,9 +119,36 @@ def test_step_messages_never_carry_non_finite_values() -> None:
         terminated=False,
         truncated=True,
     )
-    text = step_message(record).model_dump_json()
+    text = step_model(record).model_dump_json()
     assert json.loads(step_json(record)) == json.loads(text)  # the streaming fast path is the model's JSON
     assert "NaN" not in text and "Infinity" not in text
-    message = StepMessage.model_validate_json(text)
+    message = Step.model_validate_json(text)
     assert message.observation == [None, 1.0] and message.reward == [None, 0.0]
     assert message.accrued_return == [None, 2.0] and message.desired_horizon is None
+
+
+def test_the_first_step_goes_alone_then_steps_share_messages(monkeypatch: Any) -> None:
+    clock = [100.0]
+    monkeypatch.setattr(time, "monotonic", lambda: clock[0])
+    batch = StepBatch(size=3, max_delay=0.02)
+    sent = [batch.add(f'{{"t":{t}}}') for t in range(7)]
+    assert [json.loads(m)["steps"] if m else None for m in sent] == [
+        [{"t": 0}],  # the first step at once: the page shows something within a step
+        None,
+        None,
+        [{"t": 1}, {"t": 2}, {"t": 3}],  # full
+        None,
+        None,
+        [{"t": 4}, {"t": 5}, {"t": 6}],
+    ]
+    assert batch.add('{"t":7}') is None
+    clock[0] += 0.019
+    assert batch.add('{"t":8}') is None  # the oldest has waited 19 ms
+    clock[0] += 0.002
+    assert json.loads(batch.add('{"t":9}') or "")["steps"] == [{"t": 7}, {"t": 8}, {"t": 9}]
+    assert batch.add('{"t":10}') is None
+    clock[0] += 0.021  # two pending, not full, but the older has waited past max_delay
+    assert json.loads(batch.add('{"t":11}') or "")["steps"] == [{"t": 10}, {"t": 11}]
+    assert batch.add('{"t":12}') is None
+    assert json.loads(batch.take() or "")["steps"] == [{"t": 12}]  # taken early: before a frame or the end
+    assert batch.take() is None

@@ -63,11 +63,12 @@ def test_description_names_every_message_and_field() -> None:
     description = protocol.describe_protocol()
     assert description["version"] == protocol.PROTOCOL_VERSION
     assert set(description["client"]) == {"start", "stop"}
-    assert set(description["server"]) == {"hello", "step", "frame", "done", "error"}
+    assert set(description["server"]) == {"hello", "steps", "frame", "done", "error"}
     assert description["client"]["start"][:4] == ["checkpoint", "desired_return", "desired_horizon", "seed"]
-    assert "type" not in description["server"]["step"]
+    assert description["server"]["steps"] == ["steps"]
+    assert "type" not in description["records"]["step"]
     assert {"t", "action", "reward", "accrued_return", "desired_return", "desired_horizon"} <= set(
-        description["server"]["step"]
+        description["records"]["step"]
     )
 
 
@@ -77,7 +78,7 @@ def test_main_prints_description_and_schema(capsys: pytest.CaptureFixture[str]) 
     assert protocol.main(["--schema"]) == 0
     schema = json.loads(capsys.readouterr().out)
     assert schema["client"]["discriminator"]["propertyName"] == "type"
-    assert set(schema["server"]["discriminator"]["mapping"]) == {"hello", "step", "frame", "done", "error"}
+    assert set(schema["server"]["discriminator"]["mapping"]) == {"hello", "steps", "frame", "done", "error"}
 
 
 _json_values = st.recursive(

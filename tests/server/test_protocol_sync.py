@@ -2,7 +2,8 @@
 
 Contract: frontend/protocol.js holds, between a line `// BEGIN PROTOCOL` and a line
 `// END PROTOCOL`, one object literal written as JSON (e.g. `export const PROTOCOL = {...};`)
-equal to `python -m server.protocol`: {"version": N, "client": {type: [fields]}, "server": {...}}.
+equal to `python -m server.protocol`: {"version": N, "client": {type: [fields]}, "server": {...},
+"records": {name: [fields]}} (records: objects nested in messages, such as each of `steps`).
 Field order does not matter; names, message types and the version do.
 """
 
@@ -37,13 +38,13 @@ def mirrored_protocol(path: Path) -> dict[str, Any]:
         ) from None
 
 
+SIDES = ("client", "server", "records")
+
+
 def normalised(description: dict[str, Any]) -> dict[str, Any]:
     return {
         "version": description.get("version"),
-        **{
-            side: {kind: sorted(fields) for kind, fields in description.get(side, {}).items()}
-            for side in ("client", "server")
-        },
+        **{side: {kind: sorted(fields) for kind, fields in description.get(side, {}).items()} for side in SIDES},
     }
 
 
@@ -62,7 +63,7 @@ def test_frontend_mirror_matches_server() -> None:
         pytest.skip("frontend/protocol.js does not exist yet")
     mirror, server = normalised(mirrored_protocol(PROTOCOL_JS)), normalised(describe_protocol())
     assert mirror["version"] == server["version"], "protocol version differs: bump both sides together"
-    for side in ("client", "server"):
+    for side in SIDES:
         assert set(mirror[side]) == set(server[side]), f"{side} message types differ"
         for kind, fields in server[side].items():
             assert mirror[side][kind] == fields, (

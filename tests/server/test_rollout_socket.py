@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
-from server_helpers import CCDST, LANDER, AppFactory, Trained, receive_until, strict_json
+from server_helpers import CCDST, LANDER, AppFactory, Trained, receive_until, steps_of, strict_json
 
 import server.streaming
 from agent.cli import evaluate_checkpoint
@@ -55,9 +55,12 @@ def wait_for_free_slots(client: TestClient, timeout: float = 2.0) -> float:
 
 def assert_message_shapes(messages: list[dict[str, Any]]) -> None:
     """Every server message carries exactly the fields the protocol describes."""
-    fields = describe_protocol()["server"]
+    description = describe_protocol()
+    fields, step_fields = description["server"], set(description["records"]["step"])
     for message in messages:
         assert set(message) == {"type", *fields[message["type"]]}, message["type"]
+        if message["type"] == "steps":
+            assert all(set(step) == step_fields for step in message["steps"])
 
 
 def test_hello_names_the_protocol_version(client: TestClient) -> None:
@@ -75,7 +78,7 @@ def test_streamed_episodes_match_pcn_eval(client: TestClient, trained: Trained, 
         for point in evaluated:
             ws.send_text(start(name, point["desired_return"], int(point["desired_horizon"]), seed=3))
             messages = receive_until(ws, "done", "error")
-            done, steps = messages[-1], [m for m in messages if m["type"] == "step"]
+            done, steps = messages[-1], steps_of(messages)
             assert done["type"] == "done", done
             assert done["achieved_return"] == pytest.approx(point["achieved_return"], abs=1e-6)
             assert done["desired_return"] == point["desired_return"]
@@ -89,7 +92,7 @@ def test_streamed_episodes_match_pcn_eval(client: TestClient, trained: Trained, 
 def test_step_messages_count_the_command_down(client: TestClient) -> None:
     with connect(client) as ws:
         ws.send_text(start(desired_return=[-6.0, 6.0], desired_horizon=6))
-        steps = [m for m in receive_until(ws, "done") if m["type"] == "step"]
+        steps = steps_of(receive_until(ws, "done"))
         assert [s["desired_horizon"] for s in steps[:3]] == [5.0, 4.0, 3.0]
         assert steps[0]["desired_return"][0] == pytest.approx(-6.0 - steps[0]["reward"][0])
         assert len(steps[0]["action"]) == 1 and 0.0 <= steps[0]["action"][0] <= 1.0
@@ -105,11 +108,11 @@ def test_frames_are_jpeg_after_their_step(client: TestClient) -> None:
         ws.send_text(start(frames=True))
         messages = receive_until(ws, "done")
         frames = _frames(messages)
-        steps = [m for m in messages if m["type"] == "step"]
+        steps = steps_of(messages)
         assert [f["t"] for f in frames] == [s["t"] for s in steps]
-        for frame in frames:
+        for frame in frames:  # each frame right after the message holding its step
             before = messages[messages.index(frame) - 1]
-            assert before["type"] == "step" and before["t"] == frame["t"]
+            assert before["type"] == "steps" and before["steps"][-1]["t"] == frame["t"]
         image = Image.open(io.BytesIO(base64.b64decode(frames[0]["data"])))
         assert image.format == "JPEG" and image.size == (frames[0]["width"], frames[0]["height"]) == (400, 400)
         assert_message_shapes(messages)
@@ -133,7 +136,7 @@ def test_stop_ends_the_rollout_within_a_step(client: TestClient) -> None:
     with connect(client) as ws:
         ws.send_text(start(fps=4))  # paced: the whole episode would take over a second
         first = strict_json(ws.receive_text())
-        assert first["type"] == "step" and first["t"] == 0
+        assert first["type"] == "steps" and [s["t"] for s in first["steps"]] == [0]  # the first step alone
         sent = time.monotonic()
         ws.send_text('{"type": "stop"}')
         rest = receive_until(ws, "done")
@@ -150,12 +153,12 @@ def test_stop_ends_the_rollout_within_a_step(client: TestClient) -> None:
 def test_a_new_start_replaces_the_running_rollout(client: TestClient) -> None:
     with connect(client) as ws:
         ws.send_text(start(fps=4))
-        assert strict_json(ws.receive_text())["t"] == 0
+        assert strict_json(ws.receive_text())["steps"][0]["t"] == 0
         ws.send_text(start())
         messages = receive_until(ws, "done")
         assert messages[-1]["reason"] == "stopped"
         replacement = receive_until(ws, "done")
-        assert replacement[0]["type"] == "step" and replacement[0]["t"] == 0
+        assert replacement[0]["type"] == "steps" and replacement[0]["steps"][0]["t"] == 0
         assert replacement[-1]["reason"] == "terminated"
 
 
@@ -163,7 +166,7 @@ def test_disconnect_mid_episode_frees_the_slot(make_client: AppFactory) -> None:
     client = make_client(max_concurrent_rollouts=1)
     with connect(client) as ws:
         ws.send_text(start(fps=2))  # about 2.5 s left when the client leaves
-        assert strict_json(ws.receive_text())["type"] == "step"
+        assert strict_json(ws.receive_text())["type"] == "steps"
         assert client.get("/api/health").json()["rollouts"] == {"active": 1, "capacity": 1}
     assert wait_for_free_slots(client) < 0.5  # one paced step is 0.5 s; the episode had 2 s more
     with connect(client) as ws:
@@ -176,7 +179,7 @@ def test_busy_past_the_bound(make_client: AppFactory) -> None:
     with connect(client) as second:
         with connect(client) as first:
             first.send_text(start(fps=2))
-            assert strict_json(first.receive_text())["type"] == "step"
+            assert strict_json(first.receive_text())["type"] == "steps"
             second.send_text(start())
             error = strict_json(second.receive_text())
             assert error["type"] == "error" and error["code"] == "busy"
