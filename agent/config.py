@@ -55,6 +55,10 @@ class PCNConfig:
     command_per_episode: bool = True
     """Each episode of an iteration gets its own command; False gives every episode of an iteration
     the same one, as the original PCN does."""
+    ema_decay: float = 0.0
+    """Decay of an exponential moving average of the weights, which then acts everywhere outside the
+    gradient step: collection, evaluation and the saved checkpoint (0: off, the network itself acts).
+    It smooths out the update-to-update jitter a high learning rate leaves in the actions."""
     crowding_threshold: float = 0.2
     """Episodes whose crowding distance is at most this are penalised when pruning."""
     tanh_output: bool | None = None
@@ -113,6 +117,8 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:
             raise ValueError("learning_rate must be positive")
 

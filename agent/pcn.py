@@ -9,6 +9,7 @@ non-dominated command of the buffer; the achieved returns form the learned front
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import time
@@ -120,7 +121,16 @@ class PCNTrainer:
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
         )
-        self.policy = Policy(self.model, self.max_return, self.action_low, self.action_high)
+        # With ema_decay > 0 an exponential moving average of the weights acts (collects, is evaluated
+        # and is saved); the gradient steps update self.model and the average follows it.
+        self.acting_model = self.model
+        if config.ema_decay > 0.0:
+            self.acting_model = copy.deepcopy(self.model).requires_grad_(False)
+        self._ema_pairs: tuple[list[torch.Tensor], list[torch.Tensor]] = (
+            list(self.acting_model.parameters()),
+            list(self.model.parameters()),
+        )
+        self.policy = Policy(self.acting_model, self.max_return, self.action_low, self.action_high)
         self.buffer = EpisodeBuffer(config.max_buffer_size, config.gamma, config.crowding_threshold)
 
         episode_length = getattr(env.spec, "max_episode_steps", None) or 1000
@@ -226,7 +236,7 @@ class PCNTrainer:
                 return self.exploration.random_actions(self.config.random_episodes_noise, env_indices, timesteps)
             return self.rng.integers(0, self.action_dim, size=env_indices.size)
         with torch.inference_mode():
-            out = self.model(
+            out = self.acting_model(
                 torch.from_numpy(observations),
                 torch.from_numpy(desired_return),
                 torch.from_numpy(desired_horizon).reshape(-1, 1),
@@ -256,6 +266,9 @@ class PCNTrainer:
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
+        if self.acting_model is not self.model:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._ema_pairs[0], self._ema_pairs[1], 1.0 - self.config.ema_decay)
         return float(loss.detach())
 
     def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
@@ -392,7 +405,7 @@ class PCNTrainer:
             "command": self.command,
             "metrics": {k: (float(v) if math.isfinite(v) else None) for k, v in self.last_eval.items()},
         }
-        return ckpt.save_checkpoint(path, self.model, meta, self.last_points)
+        return ckpt.save_checkpoint(path, self.acting_model, meta, self.last_points)
 
     def close(self) -> None:
         for env in [*self.envs, self.eval_env]:

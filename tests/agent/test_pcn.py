@@ -3,10 +3,13 @@ short ccdst-v0 run whose front is measured against the true one."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
+from agent.checkpoint import load_checkpoint
 from agent.config import preset_config
 from agent.envs import CCDST_TRUE_HYPERVOLUME
 from agent.pcn import PCNTrainer
@@ -20,7 +23,7 @@ def test_collection_is_lock_step_one_forward_pass_per_step() -> None:
     trainer = tiny_trainer()
     trainer.collect(trainer.num_envs, commands=None)  # fill the buffer
     calls: list[int] = []
-    trainer.model.register_forward_hook(lambda module, inputs, output: calls.append(inputs[0].shape[0]))
+    trainer.acting_model.register_forward_hook(lambda module, inputs, output: calls.append(inputs[0].shape[0]))
     commands = (
         np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
         np.full(trainer.num_envs, 3.0, np.float32),
@@ -46,6 +49,27 @@ def test_updates_lower_the_loss_on_a_fixed_buffer() -> None:
     last = np.mean([trainer.update() for _ in range(5)])
     # uniform random actions leave an irreducible part (1/12 for a uniform [0, 1] action)
     assert last < 0.7 * first
+    trainer.close()
+
+
+def test_a_moving_average_of_the_weights_acts_and_is_saved(tmp_path: Path) -> None:
+    trainer = tiny_trainer(ema_decay=0.75)
+    trainer.collect(trainer.num_envs, commands=None)
+    expected = [p.detach().clone() for p in trainer.model.parameters()]
+    assert all(torch.equal(a, b) for a, b in zip(trainer.acting_model.parameters(), expected, strict=True))
+    for _ in range(3):
+        trainer.update()
+        expected = [
+            0.75 * old + 0.25 * new.detach() for old, new in zip(expected, trainer.model.parameters(), strict=True)
+        ]
+    for average, want, new in zip(trainer.acting_model.parameters(), expected, trainer.model.parameters(), strict=True):
+        assert torch.allclose(average, want, atol=1e-6)
+        assert not torch.equal(average, new)  # the average lags the network
+    assert trainer.policy.model is trainer.acting_model
+    trainer.evaluate()
+    loaded = load_checkpoint(trainer.save(tmp_path / "ckpt"))
+    for saved, average in zip(loaded.policy.model.parameters(), trainer.acting_model.parameters(), strict=True):
+        assert torch.equal(saved, average)
     trainer.close()
 
 
