@@ -189,10 +189,14 @@ class EpisodeBuffer:
             self._flat = (lengths, offsets, observations, actions, rtg, horizons)
         return self._flat
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        """Episodes uniformly, then a timestep uniformly within each (as in the original PCN)."""
+    def sample(self, batch_size: int, rng: np.random.Generator, by_step: bool = False) -> Batch:
+        """Episodes uniformly, then a timestep uniformly within each (as in the original PCN); with
+        `by_step` every stored step equally likely, so a long episode weighs by its length."""
         lengths, offsets, observations, actions, rtg, horizons = self._flatten()
-        episode_index = rng.integers(0, len(self.episodes), size=batch_size)
-        t = (rng.random(batch_size) * lengths[episode_index]).astype(np.int64)
-        flat = offsets[episode_index] + t
+        if by_step:
+            flat = rng.integers(0, int(lengths.sum()), size=batch_size)
+        else:
+            episode_index = rng.integers(0, len(self.episodes), size=batch_size)
+            t = (rng.random(batch_size) * lengths[episode_index]).astype(np.int64)
+            flat = offsets[episode_index] + t
         return Batch(observations[flat], actions[flat], rtg[flat], horizons[flat])

@@ -76,6 +76,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--max-return", type=_floats, help="per-objective cap of desired returns, e.g. 0,6")
     h.add_argument("--scaling-factor", type=_floats, help="per-objective command scaling, horizon last")
     h.add_argument("--horizon-decrement", type=float)
+    h.add_argument("--sample-by", choices=("episode", "step"), help="draw updates per episode or per stored step")
     h.add_argument("--ema-decay", type=float, help="moving average of the weights that acts and is saved (0: off)")
     h.add_argument(
         "--tanh",
@@ -132,6 +133,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "scaling_factor": args.scaling_factor,
         "horizon_decrement": args.horizon_decrement,
         "ema_decay": args.ema_decay,
+        "sample_by": args.sample_by,
         "tanh_output": args.tanh_output,
         "noise_strategy": args.noise_strategy,
         "noise_start": args.noise_start,

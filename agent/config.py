@@ -55,6 +55,10 @@ class PCNConfig:
     command_per_episode: bool = True
     """Each episode of an iteration gets its own command; False gives every episode of an iteration
     the same one, as the original PCN does."""
+    sample_by: str = "episode"
+    """How updates draw (episode, timestep) pairs: "episode" picks an episode uniformly, then a
+    timestep in it (the original PCN: a 1000-step episode counts as much as a 50-step one);
+    "step" picks uniformly among all stored steps (a long episode weighs by its length)."""
     ema_decay: float = 0.0
     """Decay of an exponential moving average of the weights, which then acts everywhere outside the
     gradient step: collection, evaluation and the saved checkpoint (0: off, the network itself acts).
@@ -117,6 +121,8 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
+        if self.sample_by not in ("episode", "step"):
+            raise ValueError(f"sample_by must be 'episode' or 'step', got {self.sample_by!r}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:

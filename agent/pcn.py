@@ -253,7 +253,7 @@ class PCNTrainer:
     # ------------------------------------------------------------------ learning
     def update(self) -> float:
         """One gradient step on a batch of (episode, timestep) pairs; returns the loss."""
-        batch = self.buffer.sample(self.config.batch_size, self.rng)
+        batch = self.buffer.sample(self.config.batch_size, self.rng, by_step=self.config.sample_by == "step")
         prediction = self.model(
             torch.from_numpy(batch.observations),
             torch.from_numpy(batch.desired_returns),

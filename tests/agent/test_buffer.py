@@ -93,6 +93,15 @@ def test_sample_pairs_timesteps_with_their_returns_to_go() -> None:
     assert set(lengths.tolist()) == {3.0, 5.0}
     # episodes are drawn uniformly, not by length: about half the samples from each
     assert 0.4 < np.mean(lengths == 3.0) < 0.6
+    # by step: each of the 8 stored steps alike, so 3/8 of the samples from the short episode,
+    # every (episode, t) pair present and still matched with its own return-to-go
+    by_step = buffer.sample(4000, np.random.default_rng(1), by_step=True)
+    t, horizons = by_step.observations[:, 0], by_step.desired_horizons
+    np.testing.assert_allclose(by_step.desired_returns[:, 0], horizons)
+    assert set(zip((t + horizons).tolist(), t.tolist(), strict=True)) == {(3.0, i) for i in range(3)} | {
+        (5.0, i) for i in range(5)
+    }
+    assert 0.34 < np.mean(t + horizons == 3.0) < 0.41
 
 
 def test_prune_drops_duplicates_before_their_representative() -> None:
