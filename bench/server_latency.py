@@ -4,8 +4,8 @@ Measures, against a running `pcn serve` (--url) or one it starts on a free port 
 
 1. time from a `start` message to the first `step` message: median and 95th percentile over N
    rollouts on one open connection (target: median under 50 ms);
-2. time to stream a whole long episode (the lunar lander if a lander checkpoint is served, else the
-   longest episode of any served checkpoint), without and with frames, as a ratio to the same
+2. time to stream a whole long episode (the longest front episode of the served lunar lander
+   checkpoints if there are any, else of any served checkpoint), without and with frames, as a ratio to the same
    rollout (fresh environment included) run directly in Python with `agent.rollout.rollout`
    (target: at most 1.5 without frames);
 3. 16 concurrent websocket clients streaming that episode, all of which must end with the return
@@ -145,13 +145,12 @@ def choose_commands(url: str) -> tuple[Command, Command]:
         point = points[-1] if longest else points[0]
         return Command(checkpoint_id, point["desired_return"], int(point["desired_horizon"]))
 
-    shortest_env = min(checkpoints, key=lambda c: max(p["length"] or 0 for p in fronts[c["id"]]["points"]))
+    def longest(checkpoint: dict[str, Any]) -> float:
+        return max(p["length"] or 0 for p in fronts[checkpoint["id"]]["points"])
+
+    shortest_env = min(checkpoints, key=longest)
     landers = [c for c in checkpoints if LANDER in (c["env_id"] or "")]
-    episode = (
-        landers[0]
-        if landers
-        else max(checkpoints, key=lambda c: max(p["length"] or 0 for p in fronts[c["id"]]["points"]))
-    )
+    episode = max(landers or checkpoints, key=longest)  # the lander with the longest episode, if any
     return command(shortest_env["id"], longest=False), command(episode["id"], longest=True)
 
 
