@@ -11,7 +11,6 @@ from __future__ import annotations
 import asyncio
 import base64
 import io
-import json
 import logging
 import threading
 import time
@@ -21,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
+import orjson
 from PIL import Image
 
 from agent.checkpoint import Checkpoint
@@ -180,15 +180,25 @@ def step_model(record: StepRecord) -> Step:
     return Step.model_validate(step_fields(record))
 
 
-# allow_nan=False: a non-finite value that slipped through raises instead of writing `NaN`.
-_step_encoder = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-
-
 def step_json(record: StepRecord) -> str:
     """The JSON of `step_model(record)` (the same values; a test holds it to that) without
-    building and validating the model: this runs once per streamed step, and the model's
-    construction cost as much as a third of a cheap environment's step."""
-    return _step_encoder.encode(step_fields(record))
+    building and validating the model. This runs once per streamed step: the model's construction,
+    and then the standard library's float formatting, each cost a tenth of a lander's step; orjson
+    writes the vectors straight from numpy (non-finite values as null, as `JsonFloat` does)."""
+    return orjson.dumps(
+        {
+            "t": int(record.t),
+            "observation": np.asarray(record.observation, np.float64).ravel(),
+            "action": np.asarray(record.action, np.float64).ravel(),
+            "reward": np.asarray(record.reward, np.float64).ravel(),
+            "accrued_return": np.asarray(record.accrued_return, np.float64).ravel(),
+            "desired_return": np.asarray(record.desired_return, np.float64).ravel(),
+            "desired_horizon": finite_or_none(record.desired_horizon),
+            "terminated": bool(record.terminated),
+            "truncated": bool(record.truncated),
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    ).decode()
 
 
 def steps_json(steps: list[str]) -> str:
