@@ -96,6 +96,11 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     v = p.add_argument_group("evaluation")
     v.add_argument("--eval-every", type=int, help="steps between evaluations (0: at the end only)")
     v.add_argument("--eval-max-points", type=int, help="most commands evaluated")
+    v.add_argument(
+        "--eval-command-samples",
+        type=int,
+        help="extra commands per evaluation, drawn as in training; new non-dominated results join the front",
+    )
     v.add_argument("--ref-point", type=_floats, help="hypervolume reference point")
     p.set_defaults(handler=run_train)
 
@@ -143,6 +148,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "random_episodes_noise": args.random_episodes_noise,
         "eval_every": args.eval_every,
         "eval_max_points": args.eval_max_points,
+        "eval_command_samples": args.eval_command_samples,
         "ref_point": args.ref_point,
     }
     overrides.update({k: v for k, v in flags.items() if v is not None})

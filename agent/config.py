@@ -90,6 +90,11 @@ class PCNConfig:
     """Environment steps between evaluations of the learned front (0: only at the end)."""
     eval_max_points: int = 30
     """Most commands (non-dominated buffer returns) evaluated per evaluation."""
+    eval_command_samples: int = 0
+    """Extra commands per evaluation, drawn the way training draws its commands (a top
+    non-dominated return with one objective raised by up to one standard deviation); those whose
+    greedy rollout reaches a new non-dominated return join the front. 0: the buffer's returns only,
+    as the original PCN (and `pcn compare`, for both PCNs) evaluates."""
     num_eval_weights: int = 50
     """Equally spaced weights for the expected-utility indicator."""
     ref_point: list[float] | None = None
@@ -123,6 +128,8 @@ class PCNConfig:
             raise ValueError("gamma must be in [0, 1]")
         if self.sample_by not in ("episode", "step"):
             raise ValueError(f"sample_by must be 'episode' or 'step', got {self.sample_by!r}")
+        if self.eval_command_samples < 0:
+            raise ValueError(f"eval_command_samples must be >= 0, got {self.eval_command_samples}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:

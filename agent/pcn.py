@@ -24,7 +24,7 @@ import torch.nn.functional as F
 
 import agent.envs as envs
 from agent import checkpoint as ckpt
-from agent.buffer import EpisodeBuffer, crowding_distance
+from agent.buffer import EpisodeBuffer, crowding_distance, non_dominated_mask
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands
 from agent.config import PCNConfig
@@ -293,26 +293,51 @@ class PCNTrainer:
             episodes = [episodes[i] for i in sorted(order)]
         return [(e.episode_return.astype(np.float32), float(e.length)) for e in episodes]
 
+    def sampled_commands(self) -> list[tuple[np.ndarray, float]]:
+        """`eval_command_samples` commands drawn by the training rule (a top non-dominated return
+        with one objective raised by up to a standard deviation, a shorter horizon) from the
+        evaluation generator, so drawing them leaves training unchanged."""
+        count = self.config.eval_command_samples
+        if count <= 0 or not self.buffer.episodes:
+            return []
+        config = self.config
+        returns, horizons = choose_commands(
+            self.buffer, count, config.num_er_episodes, self.eval_rng, self.max_return, config.horizon_decrement
+        )
+        return [(r, float(h)) for r, h in zip(returns, horizons, strict=True)]
+
+    def _evaluate_command(self, desired_return: np.ndarray, desired_horizon: float) -> dict[str, Any]:
+        achieved, length = episode_return(
+            self.policy,
+            self.eval_env,
+            desired_return,
+            desired_horizon,
+            seed=int(self.eval_rng.integers(2**31 - 1)),
+        )
+        return {
+            "desired_return": [float(x) for x in desired_return],
+            "desired_horizon": desired_horizon,
+            "achieved_returns": [[float(x) for x in achieved]],
+            "achieved_return": [float(x) for x in achieved],
+            "length": float(length),
+        }
+
     def evaluate(self) -> tuple[dict[str, float], list[dict[str, Any]]]:
-        """Greedy rollouts of every evaluation command; the indicators of the achieved front."""
-        points = []
-        for desired_return, desired_horizon in self.evaluation_commands():
-            achieved, length = episode_return(
-                self.policy,
-                self.eval_env,
-                desired_return,
-                desired_horizon,
-                seed=int(self.eval_rng.integers(2**31 - 1)),
-            )
-            points.append(
-                {
-                    "desired_return": [float(x) for x in desired_return],
-                    "desired_horizon": desired_horizon,
-                    "achieved_returns": [[float(x) for x in achieved]],
-                    "achieved_return": [float(x) for x in achieved],
-                    "length": float(length),
-                }
-            )
+        """Greedy rollouts of every evaluation command; the indicators of the achieved front.
+
+        With `eval_command_samples`, sampled commands are rolled out too, and those whose achieved
+        return is non-dominated among all achieved returns (and new) join the front.
+        """
+        points = [self._evaluate_command(r, h) for r, h in self.evaluation_commands()]
+        sampled = [self._evaluate_command(r, h) for r, h in self.sampled_commands()]
+        if sampled:
+            everything = np.array([p["achieved_return"] for p in points + sampled])
+            keep = non_dominated_mask(everything)[len(points) :]
+            seen = {tuple(p["achieved_return"]) for p in points}
+            for point, kept in zip(sampled, keep, strict=True):
+                if kept and tuple(point["achieved_return"]) not in seen:
+                    seen.add(tuple(point["achieved_return"]))
+                    points.append(point)
         achieved_returns = np.array([p["achieved_return"] for p in points]).reshape(-1, self.reward_dim)
         metrics = indicators(achieved_returns, self.ref_point, self.config.num_eval_weights, self.known_front)
         self.last_eval, self.last_points = metrics, points

@@ -73,6 +73,30 @@ def test_a_moving_average_of_the_weights_acts_and_is_saved(tmp_path: Path) -> No
     trainer.close()
 
 
+def test_sampled_evaluation_commands_only_add_new_non_dominated_points() -> None:
+    plain, sampled = tiny_trainer(steps=600, seed=2), tiny_trainer(steps=600, seed=2, eval_command_samples=40)
+    plain.train()
+    sampled.train()
+    # evaluation draws from its own generator: the extra commands leave training unchanged
+    for a, b in zip(plain.model.parameters(), sampled.model.parameters(), strict=True):
+        assert torch.equal(a, b)
+    base, extended = plain.last_points, sampled.last_points
+    assert extended[: len(base)] == base  # the buffer's commands first, evaluated as before
+    extra = extended[len(base) :]
+    assert len(extra) == 1  # measured: 40 samples at 600 steps add one point (HV 25.82 -> 25.91)
+    commands = sampled.sampled_commands()
+    assert len(commands) == 40 and all(h >= 1 for _, h in commands)
+    assert all(np.all(r <= sampled.max_return) for r, _ in commands)
+    achieved = np.array([p["achieved_return"] for p in extended])
+    for point in extra:  # each extra point is new and not dominated by any achieved return
+        mine = np.array(point["achieved_return"])
+        assert sum(np.array_equal(mine, other) for other in achieved) == 1
+        assert not any(np.all(other >= mine) and np.any(other > mine) for other in achieved)
+    assert sampled.last_eval["hypervolume"] > plain.last_eval["hypervolume"]
+    plain.close()
+    sampled.close()
+
+
 def test_same_seed_gives_the_same_front() -> None:
     fronts = []
     for _ in range(2):
