@@ -25,7 +25,22 @@ def choose_commands(
     returns = np.stack([e.episode_return for e in top]).astype(np.float64)
     horizons = np.array([e.length for e in top], dtype=np.float64)
     keep = non_dominated_mask(returns)
-    returns, horizons = returns[keep], horizons[keep]
+    return perturbed_commands(returns[keep], horizons[keep], count, rng, max_return, horizon_decrement)
+
+
+def perturbed_commands(
+    returns: np.ndarray,
+    horizons: np.ndarray,
+    count: int,
+    rng: np.random.Generator,
+    max_return: np.ndarray,
+    horizon_decrement: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """PCN's command rule on a set of returns: `count` times, one of them with one objective
+    raised by up to one standard deviation of the set (capped at max_return), and its horizon
+    shortened by `horizon_decrement` (at least 1)."""
+    returns = np.asarray(returns, dtype=np.float64)
+    horizons = np.asarray(horizons, dtype=np.float64)
     spread = returns.std(axis=0)
 
     chosen = rng.integers(0, returns.shape[0], size=count)
@@ -48,3 +63,20 @@ def advance_command(
     next_return = np.minimum(desired_return - reward, max_return).astype(np.float32)
     next_horizon = np.maximum(desired_horizon - 1.0, 1.0).astype(np.float32)
     return next_return, next_horizon
+
+
+def sample_evaluation_commands(
+    commands: list[tuple[np.ndarray, float]],
+    count: int,
+    rng: np.random.Generator,
+    max_return: np.ndarray,
+    horizon_decrement: float,
+) -> list[tuple[np.ndarray, float]]:
+    """`count` extra evaluation commands around `commands` by PCN's command rule (empty if either
+    is empty). `pcn compare` draws them alike for both PCNs."""
+    if count <= 0 or not commands:
+        return []
+    returns = np.stack([np.asarray(r, dtype=np.float64) for r, _ in commands])
+    horizons = np.array([h for _, h in commands], dtype=np.float64)
+    desired, horizon = perturbed_commands(returns, horizons, count, rng, max_return, horizon_decrement)
+    return [(r, float(h)) for r, h in zip(desired, horizon, strict=True)]

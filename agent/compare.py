@@ -41,7 +41,7 @@ from agent.rollout import episode_return
 
 logger = logging.getLogger(__name__)
 
-ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl")
+ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled")
 ENVIRONMENTS = (
     "ccdst-v0",
     "mo-lunar-lander-continuous-deterministic-v0",
@@ -152,7 +152,20 @@ def _contained() -> Iterator[None]:
 
 
 # --------------------------------------------------------------------------- the four algorithms
-def run_pcn(env_id: str, seed: int, steps: int) -> Result:
+def with_samples(
+    commands: list[tuple[np.ndarray, float]], env_id: str, seed: int, samples: int
+) -> list[tuple[np.ndarray, float]]:
+    """The buffer's commands plus `samples` drawn around them by PCN's command rule (the same
+    draw for both PCNs: seeded by the run's seed, this PCN's preset max_return and decrement)."""
+    from agent.commands import sample_evaluation_commands
+
+    preset = preset_config(env_id)
+    max_return = np.array(preset.max_return, dtype=np.float64)
+    rng = np.random.default_rng([seed, samples])
+    return commands + sample_evaluation_commands(commands, samples, rng, max_return, preset.horizon_decrement)
+
+
+def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
     from agent.callbacks import Callback
     from agent.pcn import PCNTrainer
 
@@ -173,12 +186,13 @@ def run_pcn(env_id: str, seed: int, steps: int) -> Result:
     start = time.perf_counter()
     result = trainer.train()
     elapsed = time.perf_counter() - start
-    points = evaluate_commands(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
+    commands = with_samples(trainer.evaluation_commands(), env_id, seed, samples)
+    points = evaluate_commands(trainer.policy, trainer.eval_env, commands)
     trainer.close()
     return Result(points, result.steps, elapsed, config.to_dict(), curve)
 
 
-def run_morl_pcn(env_id: str, seed: int, steps: int) -> Result:
+def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
     import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
@@ -234,7 +248,7 @@ def run_morl_pcn(env_id: str, seed: int, steps: int) -> Result:
         if key not in seen:
             seen.add(key)
             commands.append((returns[i].astype(np.float32), float(lengths[i])))
-    commands = commands[: preset.eval_max_points]
+    commands = with_samples(commands[: preset.eval_max_points], env_id, seed, samples)
     low, high = _bounds(eval_env)
     policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
     return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper)
@@ -336,9 +350,14 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
     return Result(evaluate_fixed(policies, eval_env), int(pgmorl.global_step), elapsed, hyper)
 
 
+# `-sampled`: the same training, evaluated on the buffer's commands plus SAMPLED_COMMANDS drawn
+# around them by PCN's own command rule (see `with_samples`), for both PCNs alike.
+SAMPLED_COMMANDS = 100
 RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
     "pcn": run_pcn,
     "morl-pcn": run_morl_pcn,
+    "pcn-sampled": lambda env_id, seed, steps: run_pcn(env_id, seed, steps, SAMPLED_COMMANDS),
+    "morl-pcn-sampled": lambda env_id, seed, steps: run_morl_pcn(env_id, seed, steps, SAMPLED_COMMANDS),
     "capql": run_capql,
     "pgmorl": run_pgmorl,
 }
@@ -399,7 +418,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algorithms", type=_csv, default=list(ALGORITHMS), help=f"comma-separated, of {ALGORITHMS}")
+    p.add_argument(
+        "--algorithms",
+        type=_csv,
+        default=list(ALGORITHMS[:4]),
+        help=f"comma-separated, of {ALGORITHMS} (default: the first four)",
+    )
     p.add_argument("--envs", type=_csv, default=list(ENVIRONMENTS), help="comma-separated environment ids")
     p.add_argument("--seeds", type=lambda s: [int(x) for x in _csv(s)], default=[0, 1, 2])
     p.add_argument("--steps", type=int, default=100_000, help="environment steps per run, the same for all")

@@ -26,7 +26,7 @@ import agent.envs as envs
 from agent import checkpoint as ckpt
 from agent.buffer import EpisodeBuffer, crowding_distance, non_dominated_mask
 from agent.callbacks import Callback
-from agent.commands import advance_command, choose_commands
+from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
 from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, indicators, pareto_front
@@ -294,17 +294,16 @@ class PCNTrainer:
         return [(e.episode_return.astype(np.float32), float(e.length)) for e in episodes]
 
     def sampled_commands(self) -> list[tuple[np.ndarray, float]]:
-        """`eval_command_samples` commands drawn by the training rule (a top non-dominated return
-        with one objective raised by up to a standard deviation, a shorter horizon) from the
-        evaluation generator, so drawing them leaves training unchanged."""
-        count = self.config.eval_command_samples
-        if count <= 0 or not self.buffer.episodes:
-            return []
-        config = self.config
-        returns, horizons = choose_commands(
-            self.buffer, count, config.num_er_episodes, self.eval_rng, self.max_return, config.horizon_decrement
+        """`eval_command_samples` commands drawn by the training rule (one of the evaluation
+        commands with one objective raised by up to a standard deviation, a shorter horizon) from
+        the evaluation generator, so drawing them leaves training unchanged."""
+        return sample_evaluation_commands(
+            self.evaluation_commands(),
+            self.config.eval_command_samples,
+            self.eval_rng,
+            self.max_return,
+            self.config.horizon_decrement,
         )
-        return [(r, float(h)) for r, h in zip(returns, horizons, strict=True)]
 
     def _evaluate_command(self, desired_return: np.ndarray, desired_horizon: float) -> dict[str, Any]:
         achieved, length = episode_return(

@@ -83,7 +83,7 @@ def test_sampled_evaluation_commands_only_add_new_non_dominated_points() -> None
     base, extended = plain.last_points, sampled.last_points
     assert extended[: len(base)] == base  # the buffer's commands first, evaluated as before
     extra = extended[len(base) :]
-    assert len(extra) == 1  # measured: 40 samples at 600 steps add one point (HV 25.82 -> 25.91)
+    assert len(extra) == 4  # measured: 40 samples at 600 steps add four points (HV 25.82 -> 26.01)
     commands = sampled.sampled_commands()
     assert len(commands) == 40 and all(h >= 1 for _, h in commands)
     assert all(np.all(r <= sampled.max_return) for r, _ in commands)

@@ -1,0 +1,60 @@
+"""`pcn compare`: result files from one evaluator, skipping what exists, and the sampled-command
+evaluation drawn alike for both PCNs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent import compare
+from agent.config import preset_config
+from agent.envs import CCDST_TRUE_HYPERVOLUME
+
+
+def test_sampled_commands_follow_pcns_rule_and_are_the_same_for_a_seed() -> None:
+    base = [(np.array([-1.0, 1.0], np.float32), 1.0), (np.array([-3.0, 5.0], np.float32), 3.0)]
+    commands = compare.with_samples(base, "ccdst-v0", seed=4, samples=50)
+    again = compare.with_samples(base, "ccdst-v0", seed=4, samples=50)
+    assert len(commands) == 52 and commands[:2] == base
+    assert all(np.array_equal(a[0], b[0]) and a[1] == b[1] for a, b in zip(commands, again, strict=True))
+    spread = np.array([1.0, 2.0])  # the standard deviation of the two base returns
+    max_return = np.array(preset_config("ccdst-v0").max_return)
+    for desired, horizon in commands[2:]:
+        # one of the base commands with at most one objective raised by up to one standard deviation,
+        # capped at max_return, and the preset's horizon decrement (1 on ccdst-v0, at least 1)
+        matches = [
+            (r, h)
+            for r, h in base
+            if max(h - 1, 1) == horizon
+            and np.all(desired >= np.minimum(r, max_return) - 1e-6)
+            and np.sum(desired > r + 1e-6) <= 1
+            and np.all(desired <= np.minimum(r + spread, max_return) + 1e-6)
+        ]
+        assert matches, (desired, horizon)
+    assert compare.with_samples(base, "ccdst-v0", seed=4, samples=0) == base
+    assert compare.with_samples([], "ccdst-v0", seed=4, samples=10) == []
+
+
+def test_compare_writes_result_files_and_skips_them_next_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = argparse.Namespace(
+        algorithms=["pcn", "pcn-sampled"], envs=["ccdst-v0"], seeds=[0], steps=1500, out=tmp_path, force=False
+    )
+    assert compare.run_compare(args) == 0
+    assert "2 results wanted, 0 present, 2 to run" in capsys.readouterr().out
+    plain = json.loads((tmp_path / "ccdst-v0" / "pcn-seed0.json").read_text())
+    sampled = json.loads((tmp_path / "ccdst-v0" / "pcn-sampled-seed0.json").read_text())
+    assert plain["algorithm"] == "pcn" and plain["steps"] >= 1500 and plain["env"] == "ccdst-v0"
+    assert "--algorithms pcn --envs ccdst-v0 --seeds 0 --steps 1500" in plain["command"]
+    # the same training (same seed and budget), evaluated on more commands: a superset of points
+    assert len(sampled["points"]) == len(plain["points"]) + compare.SAMPLED_COMMANDS
+    assert sampled["points"][: len(plain["points"])] == plain["points"]
+    assert sampled["metrics"]["hypervolume"] >= plain["metrics"]["hypervolume"]
+    assert 0.5 * CCDST_TRUE_HYPERVOLUME < plain["metrics"]["hypervolume"] <= CCDST_TRUE_HYPERVOLUME + 1e-6
+    assert compare.run_compare(args) == 0
+    assert "2 results wanted, 2 present, 0 to run" in capsys.readouterr().out
