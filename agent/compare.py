@@ -42,6 +42,14 @@ from agent.rollout import episode_return
 logger = logging.getLogger(__name__)
 
 ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled")
+ALGORITHM_LABELS = {
+    "pcn": "pcn-explorer PCN",
+    "morl-pcn": "morl-baselines PCN",
+    "capql": "CAPQL",
+    "pgmorl": "PGMORL",
+    "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
+    "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
+}
 ENVIRONMENTS = (
     "ccdst-v0",
     "mo-lunar-lander-continuous-deterministic-v0",

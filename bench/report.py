@@ -22,15 +22,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-ORDER = ["pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled"]
-LABELS = {
-    "pcn": "pcn-explorer PCN",
-    "morl-pcn": "morl-baselines PCN",
-    "capql": "CAPQL",
-    "pgmorl": "PGMORL",
-    "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
-    "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
-}
+from agent.compare import ALGORITHM_LABELS, ALGORITHMS
+
+ORDER = list(ALGORITHMS)
+LABELS = ALGORITHM_LABELS
 ENV_LABELS = {
     "ccdst-v0": "CCDST",
     "mo-lunar-lander-continuous-deterministic-v0": "Lunar lander (deterministic)",

@@ -16,6 +16,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query
 from pydantic import BaseModel, ConfigDict, Field
 
+from agent.compare import ALGORITHM_LABELS
 from agent.objectives import objective_names
 from server.deps import SettingsDep
 from server.jsonsafe import JsonFloat
@@ -23,7 +24,7 @@ from server.jsonsafe import JsonFloat
 logger = logging.getLogger(__name__)
 router = APIRouter(prefix="/api/baselines", tags=["baselines"])
 
-LABELS = {"pcn": "pcn-explorer PCN", "morl-pcn": "morl-baselines PCN", "capql": "CAPQL", "pgmorl": "PGMORL"}
+LABELS = ALGORITHM_LABELS
 MAX_FILE_BYTES = 4 * 1024 * 1024
 
 
