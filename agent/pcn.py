@@ -293,12 +293,12 @@ class PCNTrainer:
             episodes = [episodes[i] for i in sorted(order)]
         return [(e.episode_return.astype(np.float32), float(e.length)) for e in episodes]
 
-    def sampled_commands(self) -> list[tuple[np.ndarray, float]]:
+    def sampled_commands(self, base: list[tuple[np.ndarray, float]] | None = None) -> list[tuple[np.ndarray, float]]:
         """`eval_command_samples` commands drawn by the training rule (one of the evaluation
         commands with one objective raised by up to a standard deviation, a shorter horizon) from
         the evaluation generator, so drawing them leaves training unchanged."""
         return sample_evaluation_commands(
-            self.evaluation_commands(),
+            self.evaluation_commands() if base is None else base,
             self.config.eval_command_samples,
             self.eval_rng,
             self.max_return,
@@ -327,8 +327,9 @@ class PCNTrainer:
         With `eval_command_samples`, sampled commands are rolled out too, and those whose achieved
         return is non-dominated among all achieved returns (and new) join the front.
         """
-        points = [self._evaluate_command(r, h) for r, h in self.evaluation_commands()]
-        sampled = [self._evaluate_command(r, h) for r, h in self.sampled_commands()]
+        commands = self.evaluation_commands()
+        points = [self._evaluate_command(r, h) for r, h in commands]
+        sampled = [self._evaluate_command(r, h) for r, h in self.sampled_commands(commands)]
         if sampled:
             everything = np.array([p["achieved_return"] for p in points + sampled])
             keep = non_dominated_mask(everything)[len(points) :]
