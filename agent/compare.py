@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 import agent.envs as envs
+from agent.commands import sample_evaluation_commands
 from agent.config import preset_config
 from agent.metrics import indicators
 from agent.rollout import episode_return
@@ -165,8 +166,6 @@ def with_samples(
 ) -> list[tuple[np.ndarray, float]]:
     """The buffer's commands plus `samples` drawn around them by PCN's command rule (the same
     draw for both PCNs: seeded by the run's seed, this PCN's preset max_return and decrement)."""
-    from agent.commands import sample_evaluation_commands
-
     preset = preset_config(env_id)
     max_return = np.array(preset.max_return, dtype=np.float64)
     rng = np.random.default_rng([seed, samples])

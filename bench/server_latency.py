@@ -88,7 +88,7 @@ def free_port() -> int:
 
 
 @contextmanager
-def spawned_server(checkpoints: Path, max_rollouts: int, extra_args: tuple[str, ...] = ()) -> Iterator[str]:
+def spawned_server(checkpoints: Path, max_rollouts: int) -> Iterator[str]:
     """`pcn serve` on a free loopback port with a throw-away run store; yields its URL."""
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,7 +105,6 @@ def spawned_server(checkpoints: Path, max_rollouts: int, extra_args: tuple[str, 
             str(Path(tmp) / "store.sqlite"),
             "--max-rollouts",
             str(max_rollouts),
-            *extra_args,
         ]
         server = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         url = f"http://127.0.0.1:{port}"

@@ -29,8 +29,8 @@ def finite_list(values: Sequence[float] | np.ndarray) -> list[float | None]:
 
 
 def finite_vectors(*arrays: Sequence[float] | np.ndarray) -> list[list[float | None]]:
-    """Several vectors as lists (non-finite entries None) in one numpy pass: what a streamed step
-    needs, hundreds of times a second, at a fraction of `finite_list`'s cost per vector."""
+    """Several vectors as lists (non-finite entries None) in one numpy pass, at a fraction of
+    `finite_list`'s cost per vector (the reference `Step` a test holds the streamed JSON to)."""
     flat = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in arrays])
     values: list[float | None] = flat.tolist()
     if not np.isfinite(flat).all():
