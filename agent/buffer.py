@@ -124,6 +124,7 @@ class EpisodeBuffer:
         self.crowding_threshold = crowding_threshold
         self.episodes: list[Episode] = []
         self._flat: tuple[np.ndarray, ...] | None = None
+        self._front: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -136,7 +137,7 @@ class EpisodeBuffer:
             step=step,
         )
         self.episodes.append(episode)
-        self._flat = None
+        self._flat = self._front = None
         return episode
 
     def returns(self) -> np.ndarray:
@@ -156,7 +157,7 @@ class EpisodeBuffer:
         order = np.lexsort((-steps, -scores))  # by score, then the newer episode
         keep = np.sort(order[: self.max_size])
         self.episodes = [self.episodes[i] for i in keep]
-        self._flat = None
+        self._flat = self._front = None
 
     def top(self, n: int) -> list[Episode]:
         """The `n` episodes with the highest dominating score."""
@@ -189,14 +190,47 @@ class EpisodeBuffer:
             self._flat = (lengths, offsets, observations, actions, rtg, horizons)
         return self._flat
 
-    def sample(self, batch_size: int, rng: np.random.Generator, by_step: bool = False) -> Batch:
+    def _front_indices(self) -> np.ndarray:
+        """Buffer indices of `non_dominated()`'s episodes, cached until the buffer changes."""
+        if self._front is None:
+            chosen = {id(e) for e in self.non_dominated()}
+            self._front = np.array([i for i, e in enumerate(self.episodes) if id(e) in chosen], dtype=np.int64)
+        return self._front
+
+    def sample(
+        self, batch_size: int, rng: np.random.Generator, by_step: bool = False, front_fraction: float = 0.0
+    ) -> Batch:
         """Episodes uniformly, then a timestep uniformly within each (as in the original PCN); with
-        `by_step` every stored step equally likely, so a long episode weighs by its length."""
-        lengths, offsets, observations, actions, rtg, horizons = self._flatten()
-        if by_step:
-            flat = rng.integers(0, int(lengths.sum()), size=batch_size)
-        else:
-            episode_index = rng.integers(0, len(self.episodes), size=batch_size)
-            t = (rng.random(batch_size) * lengths[episode_index]).astype(np.int64)
-            flat = offsets[episode_index] + t
+        `by_step` every stored step equally likely, so a long episode weighs by its length.
+
+        With `front_fraction` > 0, that share of the batch (rounded) comes from the non-dominated
+        episodes only, drawn the same way (an episode, then a timestep; or by step), and the rest from
+        the whole buffer.
+        """
+        observations, actions, rtg, horizons = self._flatten()[2:]
+        front_count = round(batch_size * front_fraction)
+        parts = []
+        if front_count:
+            parts.append(self._draw(self._front_indices(), front_count, rng, by_step))
+        parts.append(self._draw(None, batch_size - front_count, rng, by_step))
+        flat = np.concatenate(parts) if len(parts) > 1 else parts[0]
         return Batch(observations[flat], actions[flat], rtg[flat], horizons[flat])
+
+    def _draw(self, episodes: np.ndarray | None, count: int, rng: np.random.Generator, by_step: bool) -> np.ndarray:
+        """`count` flat step indices from `episodes` (None: all of them)."""
+        lengths, offsets = self._flatten()[:2]
+        if episodes is None:  # the whole buffer, exactly as before front_fraction existed
+            if by_step:
+                return rng.integers(0, int(lengths.sum()), size=count)
+            episode_index = rng.integers(0, len(self.episodes), size=count)
+        elif by_step:
+            # every step of the chosen episodes equally likely: pick by cumulative length
+            cumulative = np.cumsum(lengths[episodes])
+            position = rng.integers(0, int(cumulative[-1]), size=count)
+            which = np.searchsorted(cumulative, position, side="right")
+            start = cumulative[which] - lengths[episodes][which]
+            return offsets[episodes][which] + (position - start)
+        else:
+            episode_index = episodes[rng.integers(0, episodes.size, size=count)]
+        t = (rng.random(count) * lengths[episode_index]).astype(np.int64)
+        return offsets[episode_index] + t

@@ -77,6 +77,9 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--scaling-factor", type=_floats, help="per-objective command scaling, horizon last")
     h.add_argument("--horizon-decrement", type=float)
     h.add_argument("--sample-by", choices=("episode", "step"), help="draw updates per episode or per stored step")
+    h.add_argument(
+        "--front-fraction", type=float, help="share of each batch drawn from the non-dominated episodes (0: off)"
+    )
     h.add_argument("--ema-decay", type=float, help="moving average of the weights that acts and is saved (0: off)")
     h.add_argument(
         "--tanh",
@@ -139,6 +142,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "horizon_decrement": args.horizon_decrement,
         "ema_decay": args.ema_decay,
         "sample_by": args.sample_by,
+        "front_fraction": args.front_fraction,
         "tanh_output": args.tanh_output,
         "noise_strategy": args.noise_strategy,
         "noise_start": args.noise_start,

@@ -59,6 +59,12 @@ class PCNConfig:
     """How updates draw (episode, timestep) pairs: "episode" picks an episode uniformly, then a
     timestep in it (the original PCN: a 1000-step episode counts as much as a 50-step one);
     "step" picks uniformly among all stored steps (a long episode weighs by its length)."""
+    front_fraction: float = 0.0
+    """Share of each update's batch drawn from the buffer's non-dominated episodes (one per distinct
+    return, the episodes evaluation asks for), the rest as `sample_by` says. The front is a few
+    percent of the buffer, so with 0 (the original PCN) its episodes are fitted no better than any
+    other; in a deterministic environment a close fit of a front episode is what lets the greedy
+    policy conditioned on its return repeat it."""
     ema_decay: float = 0.0
     """Decay of an exponential moving average of the weights, which then acts everywhere outside the
     gradient step: collection, evaluation and the saved checkpoint (0: off, the network itself acts).
@@ -130,6 +136,8 @@ class PCNConfig:
             raise ValueError(f"sample_by must be 'episode' or 'step', got {self.sample_by!r}")
         if self.eval_command_samples < 0:
             raise ValueError(f"eval_command_samples must be >= 0, got {self.eval_command_samples}")
+        if not 0.0 <= self.front_fraction <= 1.0:
+            raise ValueError(f"front_fraction must be in [0, 1], got {self.front_fraction}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:

@@ -253,7 +253,10 @@ class PCNTrainer:
     # ------------------------------------------------------------------ learning
     def update(self) -> float:
         """One gradient step on a batch of (episode, timestep) pairs; returns the loss."""
-        batch = self.buffer.sample(self.config.batch_size, self.rng, by_step=self.config.sample_by == "step")
+        config = self.config
+        batch = self.buffer.sample(
+            config.batch_size, self.rng, by_step=config.sample_by == "step", front_fraction=config.front_fraction
+        )
         prediction = self.model(
             torch.from_numpy(batch.observations),
             torch.from_numpy(batch.desired_returns),

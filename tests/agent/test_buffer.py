@@ -114,3 +114,44 @@ def test_prune_drops_duplicates_before_their_representative() -> None:
 @pytest.mark.parametrize("n", [1, 2])
 def test_crowding_distance_tiny_sets_are_boundaries(n: int) -> None:
     assert np.all(np.isinf(crowding_distance(np.ones((n, 2)))))
+
+
+@pytest.mark.parametrize("by_step", [False, True])
+def test_front_fraction_draws_that_share_from_the_non_dominated_episodes(by_step: bool) -> None:
+    # episodes of lengths 2 and 4 on the front ((1, 4) and (4, 1)) and 30 dominated one-step ones;
+    # every observation is its episode's index, so a sample says where it came from
+    buffer = EpisodeBuffer(max_size=100)
+    front = {0: ([1.0, 4.0], 2), 1: ([4.0, 1.0], 4)}
+    for index in range(32):
+        episode_return, length = front.get(index, ([1.0, 1.0], 1))
+        rewards = np.zeros((length, 2))
+        rewards[-1] = episode_return
+        buffer.add(np.full((length, 2), float(index)), np.zeros((length, 1)), rewards, step=index)
+    plain = buffer.sample(4000, np.random.default_rng(0), by_step=by_step)
+    mixed = buffer.sample(4000, np.random.default_rng(0), by_step=by_step, front_fraction=0.25)
+    from_front = lambda batch: np.isin(batch.observations[:, 0], [0.0, 1.0])  # noqa: E731
+    # without it the front is 2 of 32 episodes (6/36 of the steps); with it a quarter plus that share
+    # of the rest; the first 1,000 samples are the front's own
+    share = 6 / 36 if by_step else 2 / 32
+    assert abs(from_front(plain).mean() - share) < 0.02
+    assert from_front(mixed)[:1000].all()
+    assert abs(from_front(mixed).mean() - (0.25 + 0.75 * share)) < 0.02
+    # within the front: by episode the two alike, by step the 4-step episode twice the 2-step one
+    front_part = mixed.observations[:1000, 0]
+    expected = 2 / 3 if by_step else 1 / 2
+    assert abs(np.mean(front_part == 1.0) - expected) < 0.05
+    # timesteps stay paired with their own returns-to-go and horizons
+    lengths = np.where(front_part == 1.0, 4.0, 2.0)
+    horizons = mixed.desired_horizons[:1000]
+    assert np.all((horizons >= 1) & (horizons <= lengths))
+    assert set(horizons[front_part == 1.0].tolist()) == {1.0, 2.0, 3.0, 4.0}
+    np.testing.assert_allclose(mixed.desired_returns[:1000].sum(axis=1), 5.0)
+
+
+def test_front_cache_follows_the_buffer() -> None:
+    buffer = _buffer_with([[1.0, 1.0], [0.0, 0.5]], max_size=10)
+    first = buffer.sample(50, np.random.default_rng(0), front_fraction=1.0)
+    np.testing.assert_allclose(first.desired_returns, [[1.0, 1.0]] * 50)
+    buffer.add(np.ones((1, 2)), np.zeros((1, 1)), np.array([[2.0, 2.0]]), step=2)
+    second = buffer.sample(50, np.random.default_rng(0), front_fraction=1.0)
+    np.testing.assert_allclose(second.desired_returns, [[2.0, 2.0]] * 50)
