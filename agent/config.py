@@ -168,16 +168,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         "hidden_dim": 256,  # grid: 64, 256
         "max_buffer_size": 600,  # grid: 600, 6000
         "num_er_episodes": 20,
-        "num_step_episodes": 10,  # grid: 10, 100
-        # grid: 50, 200. Episodes grow to 1,000 steps, so 50 updates per 10 episodes leave the model far
+        # grid: 10, 100. 50 episodes per iteration of 500 updates: a tenth of the updates per step of
+        # 10 episodes, five times the data between updates (docs/results.md, lander tuning).
+        "num_step_episodes": 50,
+        # grid: 50, 200. Episodes grow to 1,000 steps, so 50 updates per iteration leave the model far
         # behind its buffer (measured at 100k steps, seed 0: expected utility -1.1 with 50, 14.8 with 500).
         "num_model_updates": 500,
         "max_return": [100.0, 300.0, 0.0, 0.0],  # shaping returns above 200 occur in the buffer
         "scaling_factor": [0.01, 0.01, 0.01, 0.01, 0.001],
-        "noise_strategy": "gaussian",  # decaying noise is what made the thesis's lander land
-        "noise_start": 0.5,
-        "exploration_cutoff": 100_000,
+        # The thesis's decaying convex mix with uniform noise, from pure noise: it puts hovers and
+        # landings into the buffer, which Gaussian and pink noise did not (docs/results.md, runs A-F).
+        "noise_strategy": "mix",
+        "noise_start": 1.0,
+        "exploration_cutoff": 600_000,
         "min_exploration_ratio": 0.05,
+        "sample_by": "step",  # a 400-step landing weighs eight times a 50-step crash
+        "front_fraction": 0.25,  # fit the front's episodes closely (tuned on seeds 10-12 at 100k steps)
         "eval_every": 20_000,
         "eval_max_points": 20,
     },

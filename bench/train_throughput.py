@@ -76,6 +76,8 @@ def this_pcn(steps: int, seed: int) -> float:
         noise_strategy="gaussian",
         noise_start=0.1,
         exploration_cutoff=0,
+        sample_by="episode",  # as morl-baselines' PCN samples, whatever the preset says
+        front_fraction=0.0,
         torch_threads=1,
         **HYPER,
     )
