@@ -64,8 +64,14 @@ def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
         if metric("hypervolume_ratio"):
             extra = f"HV / true HV {spread(metric('hypervolume_ratio'))}"
         elif env.startswith("mo-lunar"):
-            landed = [max(p["achieved_return"][0] for p in r["points"]) for r in runs]
-            extra = f"best landing objective {spread(landed)}"
+            # One landing multiplies the hypervolume by about 100, so the mean is one seed's story:
+            # the medians and the count of seeds that land tell the rest.
+            landed = sum(max(p["achieved_return"][0] for p in r["points"]) > 0 for r in runs)
+            extra = (
+                f"lands on {landed} of {len(runs)} seeds; median hypervolume "
+                f"{statistics.median(metric('hypervolume')):.4g}, median expected utility "
+                f"{statistics.median(metric('expected_utility')):.3g}"
+            )
         elif env.startswith("mo-mountaincar"):
             fastest = [max(p["achieved_return"][0] for p in r["points"]) for r in runs]
             extra = f"best time objective {spread(fastest)} (goal reached if > -999)"
