@@ -1,0 +1,61 @@
+"""Why CCDST fronts swing: replay each non-dominated buffer episode next to the greedy rollout.
+
+Trains this PCN on ccdst-v0 with the preset (plus any `--front-fraction`), then, for every
+non-dominated episode in the buffer (the commands evaluation asks for), prints the episode's stored
+actions, the greedy policy's actions for its return and length, the largest difference between
+them, and what each achieved. A command whose rollout takes more steps than its episode fell off the
+edge described in docs/results.md ("CCDST ablations").
+
+    .venv/bin/python bench/ccdst_replay.py --steps 100000 --seed 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--seed", type=int, default=2)
+    parser.add_argument("--front-fraction", type=float, default=0.0)
+    args = parser.parse_args(argv)
+
+    from agent.config import preset_config
+    from agent.pcn import PCNTrainer
+    from agent.rollout import rollout
+
+    config = preset_config(
+        "ccdst-v0", total_timesteps=args.steps, seed=args.seed, eval_every=0, front_fraction=args.front_fraction
+    )
+    trainer = PCNTrainer(config)
+    result = trainer.train()
+    print(f"trained {result.steps} steps, hypervolume / true {result.metrics['hypervolume_ratio']:.3f}")
+    longer = 0
+    episodes = sorted(trainer.buffer.non_dominated(), key=lambda e: e.length)
+    for episode in episodes:
+        records = list(rollout(trainer.policy, trainer.eval_env, episode.episode_return, float(episode.length), seed=0))
+        greedy = np.array([float(r.action[0]) for r in records])
+        stored = episode.actions.reshape(-1).astype(np.float64)
+        shared = min(len(greedy), len(stored))
+        gap = float(np.max(np.abs(greedy[:shared] - stored[:shared])))
+        achieved = records[-1].accrued_return
+        longer += len(records) > episode.length
+        print(
+            f"command {np.round(episode.episode_return, 4).tolist()} in {episode.length}: "
+            f"stored {np.round(stored, 5).tolist()} greedy {np.round(greedy, 5).tolist()} "
+            f"(largest gap {gap:.1e}) -> {np.round(achieved, 4).tolist()} in {len(records)}"
+        )
+    print(f"{longer} of {len(episodes)} commands took more steps than their episode")
+    trainer.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
