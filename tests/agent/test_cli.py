@@ -81,5 +81,8 @@ def test_bad_flags_are_one_line_errors(tmp_path: Path) -> None:
     proc = pcn("train", "--env", "ccdst-v0", "--out", str(tmp_path / "x"), "--no-store", "--batch-size", "0")
     assert proc.returncode == 2 and "batch_size must be positive" in proc.stderr
     assert "Traceback" not in proc.stderr
+    proc = pcn("train", "--env", "ccdst-v0", "--out", str(tmp_path / "x"), "--no-store", "--front-fraction", "1.5")
+    assert proc.returncode == 2 and "front_fraction must be in [0, 1], got 1.5" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "x").exists()
     proc = pcn("eval", str(tmp_path / "nothing"))
     assert proc.returncode == 2 and "not a checkpoint folder" in proc.stderr

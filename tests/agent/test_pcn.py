@@ -52,6 +52,37 @@ def test_updates_lower_the_loss_on_a_fixed_buffer() -> None:
     trainer.close()
 
 
+def _front_error(trainer: PCNTrainer) -> float:
+    """Mean squared error of the network on the non-dominated episodes' own (state, command) pairs."""
+    episodes = trainer.buffer.non_dominated()
+    observations = np.concatenate([e.observations for e in episodes])
+    returns = np.concatenate([e.returns_to_go for e in episodes])
+    horizons = np.concatenate([np.arange(e.length, 0, -1, dtype=np.float32) for e in episodes])
+    actions = np.concatenate([e.actions for e in episodes]).reshape(-1, 1)
+    with torch.no_grad():
+        predicted = trainer.model(
+            torch.from_numpy(observations), torch.from_numpy(returns), torch.from_numpy(horizons).reshape(-1, 1)
+        ).numpy()
+    return float(np.mean((predicted - actions) ** 2))
+
+
+def test_front_fraction_fits_the_front_episodes_closer() -> None:
+    # the same seed, so the same random buffer and initial weights; only the batches differ
+    errors = {}
+    for fraction in (0.0, 1.0):
+        trainer = tiny_trainer(front_fraction=fraction)
+        for _ in range(4):
+            trainer.collect(trainer.num_envs, commands=None)
+        trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
+        assert len(trainer.buffer.non_dominated()) == 5 and len(trainer.buffer) == 40
+        for _ in range(300):
+            trainer.update()
+        errors[fraction] = _front_error(trainer)
+        trainer.close()
+    # measured: 0.0549 from the whole buffer, 0.0053 from the front alone (a tenth)
+    assert errors[1.0] < 0.25 * errors[0.0]
+
+
 def test_a_moving_average_of_the_weights_acts_and_is_saved(tmp_path: Path) -> None:
     trainer = tiny_trainer(ema_decay=0.75)
     trainer.collect(trainer.num_envs, commands=None)
