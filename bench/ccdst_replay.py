@@ -4,7 +4,9 @@ Trains this PCN on ccdst-v0 with the preset (plus any `--front-fraction`), then,
 non-dominated episode in the buffer (the commands evaluation asks for), prints the episode's stored
 actions, the greedy policy's actions for its return and length, the largest difference between
 them, and what each achieved. A command whose rollout takes more steps than its episode fell off the
-edge described in docs/results.md ("CCDST ablations").
+edge described in docs/results.md ("CCDST ablations"). Last, the front is evaluated the way
+morl-baselines' PCN evaluates itself: the top 10, 30 and 100 episodes of the buffer by dominating
+score (near-front dominated returns included) as commands.
 
     .venv/bin/python bench/ccdst_replay.py --steps 100000 --seed 2
 """
@@ -28,6 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from agent.config import preset_config
+    from agent.metrics import indicators
     from agent.pcn import PCNTrainer
     from agent.rollout import rollout
 
@@ -53,6 +56,14 @@ def main(argv: list[str] | None = None) -> int:
             f"(largest gap {gap:.1e}) -> {np.round(achieved, 4).tolist()} in {len(records)}"
         )
     print(f"{longer} of {len(episodes)} commands took more steps than their episode")
+    for count in (10, 30, 100):
+        points = [
+            trainer._evaluate_command(e.episode_return.astype(np.float32), float(e.length))["achieved_return"]
+            for e in trainer.buffer.top(count)
+        ]
+        metrics = indicators(np.array(points), trainer.ref_point, config.num_eval_weights, trainer.known_front)
+        ratio = metrics["hypervolume_ratio"]
+        print(f"top {count} episodes by dominating score as commands: hypervolume / true {ratio:.3f}")
     trainer.close()
     return 0
 
