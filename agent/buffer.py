@@ -225,10 +225,11 @@ class EpisodeBuffer:
             episode_index = rng.integers(0, len(self.episodes), size=count)
         elif by_step:
             # every step of the chosen episodes equally likely: pick by cumulative length
-            cumulative = np.cumsum(lengths[episodes])
+            chosen_lengths = lengths[episodes]
+            cumulative = np.cumsum(chosen_lengths)
             position = rng.integers(0, int(cumulative[-1]), size=count)
             which = np.searchsorted(cumulative, position, side="right")
-            start = cumulative[which] - lengths[episodes][which]
+            start = cumulative[which] - chosen_lengths[which]
             return offsets[episodes][which] + (position - start)
         else:
             episode_index = episodes[rng.integers(0, episodes.size, size=count)]

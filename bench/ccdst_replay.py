@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     from agent.config import preset_config
     from agent.metrics import indicators
     from agent.pcn import PCNTrainer
-    from agent.rollout import rollout
+    from agent.rollout import episode_return, rollout
 
     config = preset_config(
         "ccdst-v0", total_timesteps=args.steps, seed=args.seed, eval_every=0, front_fraction=args.front_fraction
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{longer} of {len(episodes)} commands took more steps than their episode")
     for count in (10, 30, 100):
         points = [
-            trainer._evaluate_command(e.episode_return.astype(np.float32), float(e.length))["achieved_return"]
+            episode_return(trainer.policy, trainer.eval_env, e.episode_return, float(e.length), seed=0)[0]
             for e in trainer.buffer.top(count)
         ]
         metrics = indicators(np.array(points), trainer.ref_point, config.num_eval_weights, trainer.known_front)
