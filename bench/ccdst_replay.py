@@ -29,10 +29,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--front-fraction", type=float, default=0.0)
     args = parser.parse_args(argv)
 
+    from agent.compare import evaluate_commands
     from agent.config import preset_config
     from agent.metrics import indicators
     from agent.pcn import PCNTrainer
-    from agent.rollout import episode_return, rollout
+    from agent.rollout import rollout
 
     config = preset_config(
         "ccdst-v0", total_timesteps=args.steps, seed=args.seed, eval_every=0, front_fraction=args.front_fraction
@@ -56,12 +57,12 @@ def main(argv: list[str] | None = None) -> int:
             f"(largest gap {gap:.1e}) -> {np.round(achieved, 4).tolist()} in {len(records)}"
         )
     print(f"{longer} of {len(episodes)} commands took more steps than their episode")
+    # top(n) is a prefix of top(100) (sorted by score), so each command is rolled out once
+    top = trainer.buffer.top(100)
+    points = evaluate_commands(trainer.policy, trainer.eval_env, [(e.episode_return, float(e.length)) for e in top])
+    achieved = np.array([p["achieved_return"] for p in points])
     for count in (10, 30, 100):
-        points = [
-            episode_return(trainer.policy, trainer.eval_env, e.episode_return, float(e.length), seed=0)[0]
-            for e in trainer.buffer.top(count)
-        ]
-        metrics = indicators(np.array(points), trainer.ref_point, config.num_eval_weights, trainer.known_front)
+        metrics = indicators(achieved[:count], trainer.ref_point, config.num_eval_weights, trainer.known_front)
         ratio = metrics["hypervolume_ratio"]
         print(f"top {count} episodes by dominating score as commands: hypervolume / true {ratio:.3f}")
     trainer.close()
