@@ -84,11 +84,9 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     h.add_argument(
         "--tanh",
         dest="tanh_output",
-        action="store_true",
-        default=None,
-        help="bound actions with tanh (default where the Box is finite)",
+        action=argparse.BooleanOptionalAction,
+        help="bound actions with tanh (default where the Box is finite); --no-tanh: unbounded linear head",
     )
-    h.add_argument("--no-tanh", dest="tanh_output", action="store_false", help="unbounded linear head")
     e = p.add_argument_group("exploration (thesis appendix A)")
     e.add_argument("--noise-strategy", choices=NOISE_STRATEGIES)
     e.add_argument("--noise-start", type=float, help="noise ratio at step 0 (units of half the action range)")
@@ -103,6 +101,11 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         "--eval-command-samples",
         type=int,
         help="extra commands per evaluation, drawn as in training; new non-dominated results join the front",
+    )
+    v.add_argument(
+        "--keep-best",
+        action=argparse.BooleanOptionalAction,
+        help="return the best evaluation's policy and front, not the last (evaluation steps count)",
     )
     v.add_argument("--ref-point", type=_floats, help="hypervolume reference point")
     p.set_defaults(handler=run_train)
@@ -153,6 +156,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "eval_every": args.eval_every,
         "eval_max_points": args.eval_max_points,
         "eval_command_samples": args.eval_command_samples,
+        "keep_best": args.keep_best,
         "ref_point": args.ref_point,
     }
     overrides.update({k: v for k, v in flags.items() if v is not None})

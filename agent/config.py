@@ -96,6 +96,10 @@ class PCNConfig:
     """Environment steps between evaluations of the learned front (0: only at the end)."""
     eval_max_points: int = 30
     """Most commands (non-dominated buffer returns) evaluated per evaluation."""
+    keep_best: bool = False
+    """Keep the best evaluation's policy (by hypervolume) and its commands as the run's result rather
+    than the last one's, as PGMORL keeps its archive. The evaluations' environment steps then count
+    towards `total_timesteps`, since they decide what the run returns."""
     eval_command_samples: int = 0
     """Extra commands per evaluation, drawn the way training draws its commands (a top
     non-dominated return with one objective raised by up to one standard deviation); those whose
@@ -160,6 +164,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "noise_strategy": "gaussian",  # the thesis used N(0, 1) * 0.1 added to the action
         "noise_start": 0.1,
         "eval_every": 5_000,
+        # The front's commands sit on a cliff edge (docs/results.md, CCDST ablations): evaluations of
+        # one run swing between about 0.8 and 1.0 of the true hypervolume, so the run keeps its best.
+        "keep_best": True,
     },
     "mo-lunar-lander-continuous-deterministic-v0": {
         "total_timesteps": 200_000,

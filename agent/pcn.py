@@ -38,6 +38,17 @@ logger = logging.getLogger(__name__)
 
 
 @dataclass
+class _Snapshot:
+    """One evaluation kept by `keep_best`: the acting weights, the commands asked and the front."""
+
+    step: int
+    weights: dict[str, torch.Tensor]
+    commands: list[tuple[np.ndarray, float]]
+    metrics: dict[str, float]
+    points: list[dict[str, Any]]
+
+
+@dataclass
 class TrainResult:
     steps: int
     wall_time: float
@@ -154,6 +165,10 @@ class PCNTrainer:
         self.last_eval: dict[str, float] = {}
         self.last_eval_step = -1
         self.last_points: list[dict[str, Any]] = []
+        self.eval_steps = 0
+        """Environment steps spent by evaluations (counted in global_step with keep_best)."""
+        self.best: _Snapshot | None = None
+        self.restored: _Snapshot | None = None
         self.start_time = time.perf_counter()
 
     # ------------------------------------------------------------------ collection
@@ -288,7 +303,10 @@ class PCNTrainer:
     # ------------------------------------------------------------------ evaluation
     def evaluation_commands(self) -> list[tuple[np.ndarray, float]]:
         """The non-dominated returns of the buffer (with their horizons) as commands; the most spread
-        out `eval_max_points` of them when there are more."""
+        out `eval_max_points` of them when there are more. After a `keep_best` run, the commands of
+        the evaluation it kept."""
+        if self.restored is not None:
+            return [(c.copy(), h) for c, h in self.restored.commands]
         episodes = self.buffer.non_dominated()
         if len(episodes) > self.config.eval_max_points:
             spread = crowding_distance(np.stack([e.episode_return for e in episodes]))
@@ -333,6 +351,7 @@ class PCNTrainer:
         commands = self.evaluation_commands()
         points = [self._evaluate_command(r, h) for r, h in commands]
         sampled = [self._evaluate_command(r, h) for r, h in self.sampled_commands(commands)]
+        spent = int(sum(p["length"] for p in points + sampled))
         if sampled:
             everything = np.array([p["achieved_return"] for p in points + sampled])
             keep = non_dominated_mask(everything)[len(points) :]
@@ -344,7 +363,27 @@ class PCNTrainer:
         achieved_returns = np.array([p["achieved_return"] for p in points]).reshape(-1, self.reward_dim)
         metrics = indicators(achieved_returns, self.ref_point, self.config.num_eval_weights, self.known_front)
         self.last_eval, self.last_points = metrics, points
+        self.eval_steps += spent
+        if self.config.keep_best:
+            self.global_step += spent
+            if self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]:
+                weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
+                self.best = _Snapshot(self.global_step, weights, commands, metrics, points)
         return metrics, points
+
+    def restore_best(self) -> None:
+        """Make the kept evaluation's weights, commands and front the trainer's (after keep_best)."""
+        if self.best is None:
+            return
+        self.acting_model.load_state_dict(self.best.weights)
+        self.last_eval, self.last_points = self.best.metrics, self.best.points
+        self.restored = self.best
+        logger.info(
+            "keeping the evaluation at step %d (hypervolume %.4g) of %d",
+            self.best.step,
+            self.best.metrics["hypervolume"],
+            self.global_step,
+        )
 
     # ------------------------------------------------------------------ the loop
     def train(self) -> TrainResult:
@@ -373,6 +412,8 @@ class PCNTrainer:
             status = "stopped" if self.stop_requested else "finished"
             if self.last_eval_step != self.global_step:  # the last iteration may have just evaluated
                 self._evaluate_and_report()
+            if self.config.keep_best:
+                self.restore_best()
         finally:
             wall = time.perf_counter() - self.start_time
             for callback in self.callbacks:
@@ -381,7 +422,7 @@ class PCNTrainer:
 
     def _evaluate_and_report(self) -> None:
         metrics, points = self.evaluate()
-        self.last_eval_step = self.global_step
+        self.last_eval_step = self.global_step  # after evaluate, which may count its steps (keep_best)
         logger.info("step %d: %s", self.global_step, {k: round(v, 3) for k, v in metrics.items()})
         for callback in self.callbacks:
             callback.on_evaluation(self, self.global_step, metrics, points)

@@ -1,6 +1,7 @@
 """Why CCDST fronts swing: replay each non-dominated buffer episode next to the greedy rollout.
 
-Trains this PCN on ccdst-v0 with the preset (plus any `--front-fraction`), then, for every
+Trains this PCN on ccdst-v0 with the preset (plus any `--front-fraction`, and without `keep_best`, so
+the network replayed is the one that learned from the final buffer), then, for every
 non-dominated episode in the buffer (the commands evaluation asks for), prints the episode's stored
 actions, the greedy policy's actions for its return and length, the largest difference between
 them, and what each achieved. A command whose rollout takes more steps than its episode fell off the
@@ -36,7 +37,12 @@ def main(argv: list[str] | None = None) -> int:
     from agent.rollout import rollout
 
     config = preset_config(
-        "ccdst-v0", total_timesteps=args.steps, seed=args.seed, eval_every=0, front_fraction=args.front_fraction
+        "ccdst-v0",
+        total_timesteps=args.steps,
+        seed=args.seed,
+        eval_every=0,
+        front_fraction=args.front_fraction,
+        keep_best=False,  # the last network against the last buffer: what the replay diagnoses
     )
     trainer = PCNTrainer(config)
     result = trainer.train()

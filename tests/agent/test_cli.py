@@ -86,3 +86,18 @@ def test_bad_flags_are_one_line_errors(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr and not (tmp_path / "x").exists()
     proc = pcn("eval", str(tmp_path / "nothing"))
     assert proc.returncode == 2 and "not a checkpoint folder" in proc.stderr
+
+
+def test_boolean_flags_follow_the_preset_unless_given() -> None:
+    from agent.cli import build_parser, config_from_args
+
+    def config(*flags: str):  # type: ignore[no-untyped-def]
+        return config_from_args(build_parser().parse_args(["train", "--out", "x", *flags]))
+
+    assert config("--env", "ccdst-v0").keep_best is True  # the CCDST preset keeps its best evaluation
+    assert config("--env", "ccdst-v0", "--no-keep-best").keep_best is False
+    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").keep_best is False
+    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0", "--keep-best").keep_best is True
+    assert config("--env", "ccdst-v0").tanh_output is None  # on where the Box is finite, decided by the trainer
+    assert config("--env", "ccdst-v0", "--no-tanh").tanh_output is False
+    assert config("--env", "ccdst-v0", "--tanh").tanh_output is True

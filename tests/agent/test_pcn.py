@@ -161,6 +161,67 @@ def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
         assert len(point["achieved_return"]) == 2
 
 
+def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Path) -> None:
+    from agent.callbacks import Callback
+    from agent.compare import evaluate_commands
+
+    evaluations: list[tuple[float, list[dict]]] = []
+
+    class Record(Callback):
+        def on_evaluation(self, trainer: PCNTrainer, step: int, metrics: dict, points: list) -> None:
+            evaluations.append((metrics["hypervolume"], points))
+
+    config = preset_config("ccdst-v0", total_timesteps=1_500, seed=1, eval_every=150, keep_best=True)
+    trainer = PCNTrainer(config, [Record()])
+    collected = [0]
+    collect = trainer.collect
+
+    def counting_collect(count: int, commands: object) -> list:
+        before = trainer.global_step
+        out = collect(count, commands)  # type: ignore[arg-type]
+        collected[0] += trainer.global_step - before
+        return out
+
+    trainer.collect = counting_collect  # type: ignore[method-assign]
+    result = trainer.train()
+    hypervolumes = [hv for hv, _ in evaluations]
+    # measured: seed 1 evaluates 10 times; the best (25.68, at 465 steps) comes well before the last
+    # (21.10), so keeping the best is not keeping the last
+    assert len(hypervolumes) >= 5 and max(hypervolumes) > hypervolumes[-1] + 1.0
+    assert result.metrics["hypervolume"] == max(hypervolumes)
+    best_points = next(points for hv, points in evaluations if hv == max(hypervolumes))
+    assert result.front_points == best_points
+    # the evaluations' rollouts are charged to the budget
+    spent = sum(int(p["length"]) for _, points in evaluations for p in points)
+    assert trainer.eval_steps == spent > 0
+    assert result.steps == trainer.global_step == collected[0] + spent
+    # the kept weights and commands reproduce the kept front, in process and from the checkpoint
+    again = evaluate_commands(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
+    assert [p["achieved_return"] for p in again] == [p["achieved_return"] for p in best_points]
+    checkpoint = load_checkpoint(trainer.save(tmp_path / "ck"))
+    assert [p.achieved_return for p in checkpoint.front.points] == [p["achieved_return"] for p in best_points]
+    first = best_points[0]
+    replay = evaluate_commands(
+        checkpoint.policy,
+        checkpoint.make_env(),
+        [(np.asarray(first["desired_return"], np.float32), first["desired_horizon"])],
+    )
+    assert replay[0]["achieved_return"] == first["achieved_return"]
+    trainer.close()
+
+
+def test_without_keep_best_evaluations_do_not_spend_the_budget() -> None:
+    runs = []
+    for eval_every in (0, 150):
+        trainer = PCNTrainer(
+            preset_config("ccdst-v0", total_timesteps=600, seed=2, eval_every=eval_every, keep_best=False)
+        )
+        runs.append(trainer.train())
+        trainer.close()
+    assert runs[0].steps == runs[1].steps
+    assert runs[0].front_points == runs[1].front_points
+
+
 def test_discrete_environment_trains_with_cross_entropy() -> None:
     import mo_gymnasium  # noqa: F401  (registers deep-sea-treasure-v0)
 
