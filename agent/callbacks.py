@@ -63,3 +63,5 @@ class StoreCallback(Callback):
 
     def on_train_end(self, trainer: PCNTrainer, status: str) -> None:
         self._flush()
+        if trainer.restored is not None:  # keep_best: say which evaluation the run returned
+            self.store.log_metrics(self.run_id, trainer.global_step, {"eval/kept_step": float(trainer.restored.step)})

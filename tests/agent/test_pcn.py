@@ -171,8 +171,13 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
         def on_evaluation(self, trainer: PCNTrainer, step: int, metrics: dict, points: list) -> None:
             evaluations.append((metrics["hypervolume"], points))
 
+    from agent.callbacks import StoreCallback
+    from agent.store import RunStore
+
     config = preset_config("ccdst-v0", total_timesteps=1_500, seed=1, eval_every=150, keep_best=True)
-    trainer = PCNTrainer(config, [Record()])
+    store = RunStore(tmp_path / "store.sqlite")
+    run_id = store.create_run("ccdst-v0", config.to_dict())
+    trainer = PCNTrainer(config, [Record(), StoreCallback(store, run_id)])
     collected = [0]
     collect = trainer.collect
 
@@ -191,6 +196,10 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     assert result.metrics["hypervolume"] == max(hypervolumes)
     best_points = next(points for hv, points in evaluations if hv == max(hypervolumes))
     assert result.front_points == best_points
+    # the run store says which evaluation the run returned
+    rows = [r for r in store.metrics(run_id) if r.name in ("eval/hypervolume", "eval/kept_step")]
+    kept_step = next(r.value for r in rows if r.name == "eval/kept_step")
+    assert kept_step == max(r.step for r in rows if r.name == "eval/hypervolume" and r.value == max(hypervolumes))
     # the evaluations' rollouts are charged to the budget
     spent = sum(int(p["length"]) for _, points in evaluations for p in points)
     assert trainer.eval_steps == spent > 0
