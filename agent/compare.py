@@ -42,7 +42,7 @@ from agent.rollout import episode_return
 
 logger = logging.getLogger(__name__)
 
-ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled")
+ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled", "morl-pcn-best")
 ALGORITHM_LABELS = {
     "pcn": "pcn-explorer PCN",
     "morl-pcn": "morl-baselines PCN",
@@ -50,6 +50,7 @@ ALGORITHM_LABELS = {
     "pgmorl": "PGMORL",
     "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
     "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
+    "morl-pcn-best": "morl-baselines PCN, keeping its best evaluation",
 }
 ENVIRONMENTS = (
     "ccdst-v0",
@@ -199,11 +200,29 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
     return Result(points, result.steps, elapsed, config.to_dict(), curve)
 
 
-def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
+def _morl_pcn_commands(morl: Any, limit: int) -> list[tuple[np.ndarray, float]]:
+    """morl-baselines' PCN's commands, chosen by our rule: the distinct non-dominated returns of its buffer."""
+    from agent.buffer import non_dominated_mask
+
+    returns = np.array([e[2][0].reward for e in morl.experience_replay], dtype=np.float64)
+    lengths = [len(e[2]) for e in morl.experience_replay]
+    seen: set[bytes] = set()
+    commands = []
+    for i in np.flatnonzero(non_dominated_mask(returns)):
+        key = np.round(returns[i], 6).tobytes()
+        if key not in seen:
+            seen.add(key)
+            commands.append((returns[i].astype(np.float32), float(lengths[i])))
+    return commands[:limit]
+
+
+def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best: bool = False) -> Result:
+    """morl-baselines' PCN with this PCN's preset sizes. With `keep_best`, the same device as this
+    PCN's `keep_best`: every steps/CURVE_POINTS steps (and at the end) its network is evaluated on
+    its buffer's commands, those rollouts are charged to its step count, and the best evaluation by
+    hypervolume (the later one on ties) is the network and commands that are returned."""
     import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.pcn.pcn import PCN
-
-    from agent.buffer import non_dominated_mask
 
     preset = preset_config(env_id)  # the same scaling, max return and sizes as this PCN's preset
     hyper = {
@@ -232,6 +251,35 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result
         seed=seed,
         device="cpu",
     )
+    low, high = _bounds(eval_env)
+    policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
+    ref_point = np.asarray(envs.REF_POINTS[env_id], dtype=np.float64)
+    kept: list[tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]]] = []
+    curve: list[dict[str, float]] = []
+
+    def evaluate_and_keep() -> None:
+        commands = _morl_pcn_commands(morl, preset.eval_max_points)
+        points = evaluate_commands(policy, eval_env, commands)
+        morl.global_step += int(sum(p["length"] for p in points))
+        achieved = np.array([p["achieved_return"] for p in points], dtype=np.float64).reshape(-1, ref_point.size)
+        metrics = indicators(achieved, ref_point, NUM_EVAL_WEIGHTS, envs.known_front(env_id))
+        curve.append({"step": float(morl.global_step), **{k: metrics[k] for k in ("hypervolume", "expected_utility")}})
+        if not kept or metrics["hypervolume"] >= kept[0][0]:
+            weights = {k: v.detach().clone() for k, v in morl.model.state_dict().items()}
+            kept[:] = [(metrics["hypervolume"], weights, commands)]
+
+    if keep_best:
+        # called once per iteration, after its model updates and before it collects
+        choose_commands = morl._choose_commands
+        next_eval = [max(steps // CURVE_POINTS, 1)]
+
+        def choose_and_evaluate(num_episodes: int) -> Any:
+            if morl.global_step >= next_eval[0]:
+                evaluate_and_keep()
+                next_eval[0] += max(steps // CURVE_POINTS, 1)
+            return choose_commands(num_episodes)
+
+        morl._choose_commands = choose_and_evaluate
     start = time.perf_counter()
     with _contained():
         morl.train(
@@ -244,21 +292,15 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result
             max_return=np.array(hyper["max_return"]),
             max_buffer_size=hyper["max_buffer_size"],
         )
+    commands = _morl_pcn_commands(morl, preset.eval_max_points)
+    if keep_best:
+        evaluate_and_keep()
+        _, weights, commands = kept[0]
+        morl.model.load_state_dict(weights)
     elapsed = time.perf_counter() - start
-    # Its commands, chosen by our rule: the distinct non-dominated returns of its buffer.
-    returns = np.array([e[2][0].reward for e in morl.experience_replay], dtype=np.float64)
-    lengths = [len(e[2]) for e in morl.experience_replay]
-    seen: set[bytes] = set()
-    commands = []
-    for i in np.flatnonzero(non_dominated_mask(returns)):
-        key = np.round(returns[i], 6).tobytes()
-        if key not in seen:
-            seen.add(key)
-            commands.append((returns[i].astype(np.float32), float(lengths[i])))
-    commands = with_samples(commands[: preset.eval_max_points], env_id, seed, samples)
-    low, high = _bounds(eval_env)
-    policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
-    return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper)
+    commands = with_samples(commands, env_id, seed, samples)
+    hyper = {**hyper, "keep_best": keep_best}
+    return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper, curve)
 
 
 CAPQL_HYPER = {
@@ -365,6 +407,7 @@ RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
     "morl-pcn": run_morl_pcn,
     "pcn-sampled": lambda env_id, seed, steps: run_pcn(env_id, seed, steps, SAMPLED_COMMANDS),
     "morl-pcn-sampled": lambda env_id, seed, steps: run_morl_pcn(env_id, seed, steps, SAMPLED_COMMANDS),
+    "morl-pcn-best": lambda env_id, seed, steps: run_morl_pcn(env_id, seed, steps, keep_best=True),
     "capql": run_capql,
     "pgmorl": run_pgmorl,
 }

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from agent import compare
 from agent.config import preset_config
@@ -58,3 +59,20 @@ def test_compare_writes_result_files_and_skips_them_next_time(
     assert 0.5 * CCDST_TRUE_HYPERVOLUME < plain["metrics"]["hypervolume"] <= CCDST_TRUE_HYPERVOLUME + 1e-6
     assert compare.run_compare(args) == 0
     assert "2 results wanted, 2 present, 0 to run" in capsys.readouterr().out
+
+
+def test_morl_pcn_keeping_its_best_returns_its_best_evaluation() -> None:
+    from agent.compare import run_morl_pcn
+    from agent.envs import REF_POINTS
+    from agent.metrics import hypervolume
+
+    torch.set_num_threads(1)
+    result = run_morl_pcn("ccdst-v0", 0, 1_500, keep_best=True)
+    curve = [c["hypervolume"] for c in result.curve]
+    assert len(curve) >= 5  # every 150 steps, and once at the end
+    achieved = np.array([p["achieved_return"] for p in result.points])
+    # the returned network, asked the kept commands again, gives the best evaluation's front back
+    assert hypervolume(achieved, np.asarray(REF_POINTS["ccdst-v0"])) == pytest.approx(max(curve))
+    # the evaluations' rollouts were charged: the last one ends where the run's step count does
+    assert result.curve[-1]["step"] == result.steps > 1_500
+    assert result.hyperparameters["keep_best"] is True
