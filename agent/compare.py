@@ -254,29 +254,32 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
     low, high = _bounds(eval_env)
     policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
     ref_point = np.asarray(envs.REF_POINTS[env_id], dtype=np.float64)
-    kept: list[tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]]] = []
+    best: tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]] | None = None
     curve: list[dict[str, float]] = []
 
     def evaluate_and_keep() -> None:
+        nonlocal best
         commands = _morl_pcn_commands(morl, preset.eval_max_points)
         points = evaluate_commands(policy, eval_env, commands)
         morl.global_step += int(sum(p["length"] for p in points))
         achieved = np.array([p["achieved_return"] for p in points], dtype=np.float64).reshape(-1, ref_point.size)
         metrics = indicators(achieved, ref_point, NUM_EVAL_WEIGHTS, envs.known_front(env_id))
         curve.append({"step": float(morl.global_step), **{k: metrics[k] for k in ("hypervolume", "expected_utility")}})
-        if not kept or metrics["hypervolume"] >= kept[0][0]:
+        if best is None or metrics["hypervolume"] >= best[0]:
             weights = {k: v.detach().clone() for k, v in morl.model.state_dict().items()}
-            kept[:] = [(metrics["hypervolume"], weights, commands)]
+            best = (metrics["hypervolume"], weights, commands)
 
     if keep_best:
         # called once per iteration, after its model updates and before it collects
         choose_commands = morl._choose_commands
-        next_eval = [max(steps // CURVE_POINTS, 1)]
+        every = max(steps // CURVE_POINTS, 1)
+        next_eval = every
 
         def choose_and_evaluate(num_episodes: int) -> Any:
-            if morl.global_step >= next_eval[0]:
+            nonlocal next_eval
+            if morl.global_step >= next_eval:
                 evaluate_and_keep()
-                next_eval[0] += max(steps // CURVE_POINTS, 1)
+                next_eval += every
             return choose_commands(num_episodes)
 
         morl._choose_commands = choose_and_evaluate
@@ -292,11 +295,13 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
             max_return=np.array(hyper["max_return"]),
             max_buffer_size=hyper["max_buffer_size"],
         )
-    commands = _morl_pcn_commands(morl, preset.eval_max_points)
     if keep_best:
-        evaluate_and_keep()
-        _, weights, commands = kept[0]
+        evaluate_and_keep()  # the last network is a candidate too
+        assert best is not None
+        _, weights, commands = best
         morl.model.load_state_dict(weights)
+    else:
+        commands = _morl_pcn_commands(morl, preset.eval_max_points)
     elapsed = time.perf_counter() - start
     commands = with_samples(commands, env_id, seed, samples)
     hyper = {**hyper, "keep_best": keep_best}
