@@ -203,6 +203,8 @@ function renderRunHead() {
     ["Seed", run.seed ?? "—"],
     ["Evaluations", String(state.fronts.length)],
   ];
+  const kept = keptStep();
+  if (kept !== null) facts.push(["Result", `best evaluation, step ${kept.toLocaleString("en-US")}`]);
   $("#run-facts").replaceChildren(...facts.map(([term, value]) => el("div", { class: "fact" }, el("dt", {}, term), el("dd", {}, value))));
   $("#run-error").textContent = run.error ? `The run failed: ${run.error}` : "";
   const explore = $("#run-explore");
@@ -296,11 +298,31 @@ function drawCurves() {
       figure.layout.xaxis.showticklabels = false;
       figure.layout.yaxis.showticklabels = false;
     }
+    if (c.id === "hypervolume") markKept(figure, series[0]);
     draw(node, figure, { displayModeBar: false });
     node.dataset.points = String(series[0].x.length);
     const last = series[0].y.at(-1);
     $(`#latest-${c.id}`).textContent = last === undefined ? "—" : fmt(last);
   }
+}
+
+/** The step of the evaluation a keep_best run returned (its checkpoint's network), or null. */
+function keptStep() {
+  const kept = state.metrics.get("eval/kept_step");
+  return kept?.y.length ? kept.y.at(-1) : null;
+}
+
+/** Ring the evaluation the run kept on the hypervolume curve, so it is clear which one the checkpoint holds. */
+function markKept(figure, evaluated) {
+  const step = keptStep();
+  const k = step === null ? -1 : evaluated.x.indexOf(step);
+  if (k < 0) return;
+  figure.data.push({
+    type: "scatter", mode: "markers", name: "kept (the run's result)", meta: "kept",
+    x: [step], y: [evaluated.y[k]],
+    marker: { size: 16, color: "rgba(0,0,0,0)", line: { color: COLORS.front, width: 2.5 } },
+    hovertemplate: `kept: the best evaluation, at step ${step.toLocaleString("en-US")}<extra></extra>`,
+  });
 }
 
 /** A log axis only helps (and only reads well) when the values cover more than a decade or so. */
@@ -325,7 +347,8 @@ function drawEvolution() {
   }
   const index = state.frontIndex;
   const current = state.fronts[index];
-  label.textContent = `evaluation ${index + 1} of ${count} · step ${current.step.toLocaleString("en-US")}`;
+  const kept = current.step === keptStep() ? " · kept (the run's result)" : "";
+  label.textContent = `evaluation ${index + 1} of ${count} · step ${current.step.toLocaleString("en-US")}${kept}`;
   const x = Number($("#axis-x").value || 0);
   const y = Number($("#axis-y").value || 1);
   const names = state.names.length ? state.names : ["objective 1", "objective 2"];

@@ -83,6 +83,20 @@ def test_a_finished_training_shows_its_curves_and_front_evolution(page: Any, ser
     first = trace(page, "evolution-plot", "current")
     assert first is not None and len(first["x"]) == len(fronts[0]["points"])
     page.locator("#front-step").fill(str(len(fronts) - 1))
+
+    # The CCDST preset keeps its best evaluation: the curve rings it, the facts and the slider name it.
+    kept_step = next(m["value"] for m in expected if m["name"] == "eval/kept_step")
+    hypervolumes = {m["step"]: m["value"] for m in expected if m["name"] == "eval/hypervolume"}
+    assert hypervolumes[kept_step] == max(hypervolumes.values())
+    kept = trace(page, "curve-hypervolume", "kept")
+    assert kept is not None and kept["x"] == [kept_step] and kept["y"] == [hypervolumes[kept_step]]
+    assert f"best evaluation, step {kept_step:,.0f}" in page.locator("#run-facts").inner_text()
+    kept_index = [f["step"] for f in fronts].index(kept_step)
+    page.locator("#front-step").fill(str(kept_index))
+    page.wait_for_function(
+        "() => document.getElementById('front-step-label').textContent.endsWith(\"kept (the run's result)\")"
+    )
+    page.locator("#front-step").fill(str(len(fronts) - 1))
     save_screenshot(page, screenshots / "monitor.png")
 
 
