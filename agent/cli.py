@@ -87,6 +87,13 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         action=argparse.BooleanOptionalAction,
         help="bound actions with tanh (default where the Box is finite); --no-tanh: unbounded linear head",
     )
+    h.add_argument(
+        "--clip-targets",
+        dest="clip_targets",
+        action=argparse.BooleanOptionalAction,
+        help="regress on the executed (clipped) actions (default); --no-clip-targets: on the noisy actions "
+        "before clipping, as morl-baselines does",
+    )
     e = p.add_argument_group("exploration (thesis appendix A)")
     e.add_argument("--noise-strategy", choices=NOISE_STRATEGIES)
     e.add_argument("--noise-start", type=float, help="noise ratio at step 0 (units of half the action range)")
@@ -147,6 +154,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "sample_by": args.sample_by,
         "front_fraction": args.front_fraction,
         "tanh_output": args.tanh_output,
+        "clip_targets": args.clip_targets,
         "noise_strategy": args.noise_strategy,
         "noise_start": args.noise_start,
         "exploration_cutoff": args.exploration_cutoff,

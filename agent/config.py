@@ -74,6 +74,12 @@ class PCNConfig:
     tanh_output: bool | None = None
     """Bound continuous actions with tanh rescaled to the Box bounds. None: on where bounds are finite;
     False reproduces the thesis's first, unbounded version."""
+    clip_targets: bool = True
+    """Store the action the environment executed (noise clipped to the bounds) as the regression
+    target. False stores the noisy action before clipping, as morl-baselines' PCN does, while the
+    environment still gets the clipped one: where exploration pushes past a bound the targets
+    overshoot it, so an unbounded (linear) head learns to act past the bound and its greedy action,
+    clipped, lands exactly on it instead of approaching it from inside."""
     weight_decay: float = 0.0
     """Adam weight decay."""
 

@@ -90,8 +90,11 @@ class Exploration:
     def uniform_actions(self, count: int) -> np.ndarray:
         return (self.center + self.half_range * self.rng.uniform(-1.0, 1.0, (count, self.dims))).astype(np.float32)
 
-    def perturb(self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:
-        """Noisy, clipped copies of `actions` (rows belong to `env_indices` at their `timesteps`)."""
+    def perturb(
+        self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray, clip: bool = True
+    ) -> np.ndarray:
+        """Noisy copies of `actions` (rows belong to `env_indices` at their `timesteps`), clipped to
+        the bounds unless `clip` is False."""
         actions = np.asarray(actions, dtype=np.float32)
         n = actions.shape[0]
         if self.strategy == "none" or ratio <= 0.0:
@@ -110,6 +113,8 @@ class Exploration:
             noisy = actions + ratio * self.half_range * sequence
         else:
             raise ValueError(f"unknown exploration strategy {self.strategy!r}")
+        if not clip:
+            return np.asarray(noisy, dtype=np.float32)
         return np.clip(noisy, self.low, self.high).astype(np.float32)
 
     def random_actions(self, kind: str, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:

@@ -207,14 +207,18 @@ class PCNTrainer:
             actions = self._actions(
                 observations[active], active, t, conditioned, desired_return[active], desired_horizon[active], ratio
             )
+            # What the environment executes; the unclipped noisy action stays the target with
+            # clip_targets off (it equals the executed one otherwise).
+            executed = actions
+            if self.continuous and self.action_low is not None and not config.clip_targets:
+                executed = np.clip(actions, self.action_low, self.action_high)
             done = np.zeros(active.size, dtype=bool)
             for row, env_index in enumerate(active.tolist()):
-                action = actions[row]
-                step = envs_[env_index].step(action if self.continuous else int(action))
+                step = envs_[env_index].step(executed[row] if self.continuous else int(executed[row]))
                 next_obs, reward, terminated, truncated, _ = step
                 rewards[env_index] = reward
                 obs_log[env_index].append(observations[env_index].copy())
-                act_log[env_index].append(action)
+                act_log[env_index].append(actions[row])
                 rew_log[env_index].append(rewards[env_index].copy())
                 done[row] = terminated or truncated
                 observations[env_index] = np.asarray(next_obs, dtype=np.float32).ravel()
@@ -257,7 +261,7 @@ class PCNTrainer:
                 torch.from_numpy(desired_horizon).reshape(-1, 1),
             ).numpy()
         if self.exploration is not None:
-            return self.exploration.perturb(out, ratio, env_indices, timesteps)
+            return self.exploration.perturb(out, ratio, env_indices, timesteps, clip=self.config.clip_targets)
         # Discrete: sample from the softmax, as in the original PCN.
         logits = out - out.max(axis=1, keepdims=True)
         probs = np.exp(logits)

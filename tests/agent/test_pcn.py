@@ -128,6 +128,40 @@ def test_sampled_evaluation_commands_only_add_new_non_dominated_points() -> None
     sampled.close()
 
 
+@pytest.mark.parametrize("clip_targets", [True, False])
+def test_targets_are_the_executed_actions_or_the_noisy_ones_before_clipping(clip_targets: bool) -> None:
+    import gymnasium as gym
+
+    # noise of the whole action range around an action at the bound: most noisy actions leave [0, 1]
+    trainer = tiny_trainer(noise_start=1.0, tanh_output=False, clip_targets=clip_targets)
+    trainer.collect(trainer.num_envs, commands=None)
+    executed: list[np.ndarray] = []
+    for env in trainer.envs:  # what each environment is handed (CCDST would also clip by itself)
+        env.step = lambda action, step=env.step: (executed.append(np.array(action)), step(action))[1]
+    commands = (np.tile([[-1.0, 1.0]], (trainer.num_envs, 1)).astype(np.float32), np.ones(trainer.num_envs, np.float32))
+    trainer.collect(trainer.num_envs, commands)
+    episodes = trainer.buffer.episodes[-trainer.num_envs :]
+    stored = np.concatenate([e.actions for e in episodes])
+    outside = (stored < 0.0) | (stored > 1.0)
+    assert outside.any() != clip_targets
+    handed = np.concatenate(executed).reshape(stored.shape)
+    assert handed.shape == stored.shape and handed.min() >= 0.0 and handed.max() <= 1.0
+    assert np.array_equal(np.sort(handed.ravel()), np.sort(np.clip(stored, 0.0, 1.0).ravel()))
+    # either way the environment executed the clipped action: replaying the clipped targets in a
+    # fresh environment gives every stored episode's observations and return back
+    env = gym.make("ccdst-v0")
+    for episode in episodes:
+        observation, _ = env.reset()
+        total = np.zeros(2)
+        for t, action in enumerate(episode.actions):
+            assert np.array_equal(observation, episode.observations[t])
+            observation, reward, *_ = env.step(np.clip(action, 0.0, 1.0))
+            total += reward
+        assert np.allclose(total, episode.episode_return)
+    env.close()
+    trainer.close()
+
+
 def test_same_seed_gives_the_same_front() -> None:
     fronts = []
     for _ in range(2):
