@@ -98,8 +98,13 @@ def test_boolean_flags_follow_the_preset_unless_given() -> None:
     assert config("--env", "ccdst-v0", "--no-keep-best").keep_best is False
     assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").keep_best is False
     assert config("--env", "mo-mountaincarcontinuous-deterministic-v0", "--keep-best").keep_best is True
-    assert config("--env", "ccdst-v0").tanh_output is None  # on where the Box is finite, decided by the trainer
+    assert config("--env", "ccdst-v0").tanh_output is False  # the CCDST preset regresses with a linear head
+    assert config("--env", "ccdst-v0").clip_targets is False
+    assert config("--env", "ccdst-v0", "--clip-targets").clip_targets is True
+    assert (
+        config("--env", "mo-mountaincarcontinuous-deterministic-v0").tanh_output is None
+    )  # on where the Box is finite
+    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").clip_targets is True
     assert config("--env", "ccdst-v0", "--no-tanh").tanh_output is False
     assert config("--env", "ccdst-v0", "--tanh").tanh_output is True
-    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").clip_targets is True
     assert config("--env", "ccdst-v0", "--no-clip-targets").clip_targets is False

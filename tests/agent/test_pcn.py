@@ -114,7 +114,7 @@ def test_sampled_evaluation_commands_only_add_new_non_dominated_points() -> None
     base, extended = plain.last_points, sampled.last_points
     assert extended[: len(base)] == base  # the buffer's commands first, evaluated as before
     extra = extended[len(base) :]
-    assert len(extra) == 4  # measured: 40 samples at 600 steps add four points (HV 25.82 -> 26.01)
+    assert len(extra) == 3  # measured: 40 samples at 600 steps add three points (HV 27.08 -> 27.27)
     commands = sampled.sampled_commands()
     assert len(commands) == 40 and all(h >= 1 for _, h in commands)
     assert all(np.all(r <= sampled.max_return) for r, _ in commands)
@@ -182,8 +182,8 @@ def test_training_uses_only_the_given_torch_threads() -> None:
 
 @pytest.mark.slow
 def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
-    # Measured: seed 0, 1,500 steps reaches 0.950 of the true front's hypervolume (27.48 at (-7, 0));
-    # other seeds at this budget reach 0.77-0.88, and 0.85-0.96 at 3,000 steps.
+    # Measured: seed 0, 1,500 steps reaches 0.970 of the true front's hypervolume (at (-7, 0));
+    # seeds 1-4 at this budget reach 0.960, 0.955, 0.871 and 0.929, and 0.86-0.94 at 3,000 steps.
     trainer = tiny_trainer(steps=1_500, seed=0)
     result = trainer.train()
     trainer.close()
@@ -224,8 +224,8 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     trainer.collect = counting_collect  # type: ignore[method-assign]
     result = trainer.train()
     hypervolumes = [hv for hv, _ in evaluations]
-    # measured: seed 1 evaluates 10 times; the best (25.68, at 465 steps) comes well before the last
-    # (21.10), so keeping the best is not keeping the last
+    # measured: seed 1 evaluates 10 times; the best (27.09, at 1,223 steps) is not the last (24.10),
+    # so keeping the best is not keeping the last
     assert len(hypervolumes) >= 5 and max(hypervolumes) > hypervolumes[-1] + 1.0
     assert result.metrics["hypervolume"] == max(hypervolumes)
     best_points = next(points for hv, points in evaluations if hv == max(hypervolumes))
