@@ -9,7 +9,7 @@ edge described in docs/results.md ("CCDST ablations"). Last, the front is evalua
 morl-baselines' PCN evaluates itself: the top 10, 30 and 100 episodes of the buffer by dominating
 score (near-front dominated returns included) as commands.
 
-    .venv/bin/python bench/ccdst_replay.py --steps 100000 --seed 2
+    .venv/bin/python bench/ccdst_replay.py --steps 100000 --seed 2 --previous-preset
 """
 
 from __future__ import annotations
@@ -28,6 +28,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=2)
     parser.add_argument("--front-fraction", type=float, default=0.0)
+    parser.add_argument(
+        "--previous-preset",
+        action="store_true",
+        help="the tanh head on clipped targets the diagnosis in docs/results.md was measured with",
+    )
     args = parser.parse_args(argv)
 
     from agent.compare import evaluate_commands
@@ -43,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         eval_every=0,
         front_fraction=args.front_fraction,
         keep_best=False,  # the last network against the last buffer: what the replay diagnoses
+        **({"tanh_output": True, "clip_targets": True} if args.previous_preset else {}),
     )
     trainer = PCNTrainer(config)
     result = trainer.train()
