@@ -167,8 +167,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "max_return": [0.0, 6.0],  # treasures are worth at most 6, time is never positive
         "scaling_factor": [0.2, 0.2, 0.2],  # returns and horizons are at most 6 in magnitude
         "horizon_decrement": 1.0,  # horizons are 1..6: shortening by 2 skips most of them
-        # A linear head trained on the unclipped noisy actions (docs/results.md, "CCDST: unclipped
-        # targets"): the one-step treasure needs the action exactly at its bound, which a tanh head
+        # A linear head trained on the unclipped noisy actions (docs/results.md, "CCDST: a linear head on
+        # unclipped targets"): the one-step treasure needs the action exactly at its bound, which a tanh head
         # only approaches, and the fronts' misses fall on the cheap side more often.
         "tanh_output": False,
         "clip_targets": False,
