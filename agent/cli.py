@@ -88,6 +88,13 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         help="bound actions with tanh (default where the Box is finite); --no-tanh: unbounded linear head",
     )
     h.add_argument(
+        "--command-per-episode",
+        dest="command_per_episode",
+        action=argparse.BooleanOptionalAction,
+        help="each episode of an iteration gets its own command (default); --no-command-per-episode: one "
+        "command for the whole iteration, as the original PCN",
+    )
+    h.add_argument(
         "--clip-targets",
         dest="clip_targets",
         action=argparse.BooleanOptionalAction,
@@ -155,6 +162,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         "front_fraction": args.front_fraction,
         "tanh_output": args.tanh_output,
         "clip_targets": args.clip_targets,
+        "command_per_episode": args.command_per_episode,
         "noise_strategy": args.noise_strategy,
         "noise_start": args.noise_start,
         "exploration_cutoff": args.exploration_cutoff,
