@@ -1,0 +1,73 @@
+"""Lunar lander: where landings come from, exploration or the greedy policy.
+
+Trains this PCN with the lander preset for each seed and counts, among the episodes collected
+during training (warm-up and noisy), those that landed (first objective, the landing/crash
+objective, above 0: +100 on landing), those still in the buffer at the end, those among the
+commands evaluation asks for, and the greedy evaluation's landings on those commands.
+Training is the comparison's (`pcn compare` evaluates with the evaluation generator, which does not
+change training), so the final front is the comparison's for the same seed.
+
+    .venv/bin/python bench/lander_landings.py --seeds 0,1,2,3,4,5,6,7,8,9 --steps 100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+ENV_ID = "mo-lunar-lander-continuous-deterministic-v0"
+
+
+def run(seed: int, steps: int) -> dict[str, float]:
+    from agent.config import preset_config
+    from agent.pcn import PCNTrainer
+
+    trainer = PCNTrainer(preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0))
+    collected = [0]
+    add = trainer.buffer.add
+
+    def counting_add(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray, step: int):  # type: ignore[no-untyped-def]
+        episode = add(observations, actions, rewards, step)
+        collected[0] += int(episode.episode_return[0] > 0)
+        return episode
+
+    trainer.buffer.add = counting_add  # type: ignore[method-assign]
+    start = time.perf_counter()
+    result = trainer.train()
+    row = {
+        "episodes": float(trainer.episodes_seen),
+        "collected": float(collected[0]),
+        "buffer": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.episodes)),
+        "commands": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.non_dominated())),
+        "greedy": float(sum(p["achieved_return"][0] > 0 for p in result.front_points)),
+        "expected_utility": result.metrics["expected_utility"],
+        "seconds": time.perf_counter() - start,
+    }
+    trainer.close()
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--steps", type=int, default=100_000)
+    args = parser.parse_args(argv)
+    print("seed  episodes  landed while training  in the buffer  among the commands  greedy landings  EU")
+    for seed in (int(s) for s in args.seeds.split(",")):
+        r = run(seed, args.steps)
+        print(
+            f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f}  {r['buffer']:>13.0f}  "
+            f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  {r['expected_utility']:.1f}",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
