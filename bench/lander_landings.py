@@ -24,11 +24,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 ENV_ID = "mo-lunar-lander-continuous-deterministic-v0"
 
 
-def run(seed: int, steps: int) -> dict[str, float]:
+def run(seed: int, steps: int, cutoff: int | None = None) -> dict[str, float]:
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
-    trainer = PCNTrainer(preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0))
+    config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0, exploration_cutoff=cutoff)
+    trainer = PCNTrainer(config)
     collected = [0]
     add = trainer.buffer.add
 
@@ -57,10 +58,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--exploration-cutoff", type=int, help="instead of the preset's (600,000)")
     args = parser.parse_args(argv)
     print("seed  episodes  landed while training  in the buffer  among the commands  greedy landings  EU")
     for seed in (int(s) for s in args.seeds.split(",")):
-        r = run(seed, args.steps)
+        r = run(seed, args.steps, args.exploration_cutoff)
         print(
             f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f}  {r['buffer']:>13.0f}  "
             f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  {r['expected_utility']:.1f}",
