@@ -1,8 +1,9 @@
 """Exploration noise for continuous actions (thesis appendix A).
 
 Every strategy acts per action dimension, is scaled by half the action range (so a ratio of 1 spans
-the whole Box), and clips to the bounds. The ratio decays linearly (appendix A.1):
-``max(start * (1 - step / cutoff), floor)``. All randomness comes from the one seeded
+the whole Box), and clips to the bounds (unless the caller asks for the unclipped noisy action: the
+trainer with `clip_targets` off, which clips what the environment is handed itself). The ratio
+decays linearly (appendix A.1): ``max(start * (1 - step / cutoff), floor)``. All randomness comes from the one seeded
 ``numpy.random.Generator`` the trainer owns.
 
 Strategies (appendix A.2 and one addition):
