@@ -15,6 +15,8 @@ mo-gymnasium's environment zoo; they load when an environment is made.
 
 from __future__ import annotations
 
+import difflib
+import math
 from typing import Any
 
 import gymnasium
@@ -64,6 +66,94 @@ def register_envs() -> None:
 register_envs()
 
 
+def _register_known_envs() -> None:
+    """Register this project's environments and mo-gymnasium's (its import registers them)."""
+    register_envs()
+    import mo_gymnasium  # noqa: F401  (registers mo-gymnasium's ids; loads no environment module)
+
+
+def require_registered_env_id(env_id: str) -> str:
+    """Return ``env_id`` if Gymnasium may make it from untrusted data (a checkpoint, a request).
+
+    Only ids already in Gymnasium's registry (this project's, mo-gymnasium's, Gymnasium's own) are
+    allowed, and none with a module part: ``gymnasium.make("module:Env-v0")`` imports ``module``,
+    so an id like that would let a file choose code. Raises ValueError with a one-line message
+    that names close matches.
+    """
+    if not isinstance(env_id, str) or not env_id or len(env_id) > 200:
+        raise ValueError(f"environment id {str(env_id)[:60]!r} is not a registered id")
+    printable = env_id.encode("unicode_escape").decode("ascii")
+    if ":" in env_id:
+        raise ValueError(
+            f"environment id {printable!r} names a module (the part before ':'); "
+            "only registered ids without a module part may be made"
+        )
+    _register_known_envs()
+    registry = gymnasium.envs.registry
+    if env_id not in registry:
+        close = difflib.get_close_matches(env_id, list(registry), n=3, cutoff=0.6)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise ValueError(f"environment id {printable!r} is not registered with Gymnasium{hint}")
+    return env_id
+
+
+#: Most list elements (nested lists counted) one environment keyword argument may hold.
+MAX_ENV_KWARG_ITEMS = 10_000
+_MAX_ENV_KWARG_DEPTH = 2
+_MAX_ENV_KWARG_INT = 10**12
+
+
+def _check_kwarg_value(name: str, value: Any, depth: int, budget: list[int]) -> None:
+    if value is None or isinstance(value, bool):
+        return
+    if isinstance(value, int):
+        if abs(value) > _MAX_ENV_KWARG_INT:
+            raise ValueError(f"environment keyword '{name}': integer out of range")
+        return
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"environment keyword '{name}': values must be finite")
+        return
+    if isinstance(value, list):
+        if depth >= _MAX_ENV_KWARG_DEPTH:
+            raise ValueError(f"environment keyword '{name}': lists nest at most {_MAX_ENV_KWARG_DEPTH} deep")
+        budget[0] -= len(value)
+        if budget[0] < 0:
+            raise ValueError(f"environment keyword '{name}': more than {MAX_ENV_KWARG_ITEMS} values")
+        for item in value:
+            _check_kwarg_value(name, item, depth + 1, budget)
+        return
+    # Strings are refused on purpose: an environment or wrapper may treat one as an entry point,
+    # a module or a path (shimmy's compatibility envs make an env from a string id, for example).
+    raise ValueError(
+        f"environment keyword '{name}': {type(value).__name__} values are not allowed "
+        "(only numbers, booleans, null and lists of them)"
+    )
+
+
+def require_safe_env_kwargs(kwargs: Any) -> dict[str, Any]:
+    """Return ``kwargs`` if they may be passed to ``gymnasium.make`` from untrusted data.
+
+    Allowed: keys that are Python identifiers not starting with '_' (``render_mode`` is the
+    caller's to choose); values that are null, booleans, finite numbers (integers up to 1e12 in
+    magnitude) or lists of them, nested at most two deep and holding at most MAX_ENV_KWARG_ITEMS
+    values in all. No strings and no objects: nothing in the data can name code. Raises ValueError
+    with a one-line message.
+    """
+    if not isinstance(kwargs, dict):
+        raise ValueError("environment keywords must be an object")
+    if len(kwargs) > 64:
+        raise ValueError("environment keywords: more than 64 keys")
+    budget = [MAX_ENV_KWARG_ITEMS]
+    for name, value in kwargs.items():
+        if not isinstance(name, str) or not name.isidentifier() or name.startswith("_") or len(name) > 64:
+            raise ValueError(f"environment keyword {str(name)[:64]!r} is not a plain identifier")
+        if name == "render_mode":
+            raise ValueError("environment keyword 'render_mode' is chosen by the caller, not the data")
+        _check_kwarg_value(name, value, 0, budget)
+    return dict(kwargs)
+
+
 def _frozen(values: list[float]) -> np.ndarray:
     array = np.array(values, dtype=np.float64)
     array.setflags(write=False)  # shared module state: nobody may move a reference point
@@ -104,4 +194,6 @@ __all__ = [
     "REF_POINTS",
     "known_front",
     "register_envs",
+    "require_registered_env_id",
+    "require_safe_env_kwargs",
 ]
