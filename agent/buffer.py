@@ -54,6 +54,18 @@ def non_dominated_mask(points: np.ndarray) -> np.ndarray:
     return np.asarray(moocore.is_nondominated(points, maximise=True, keep_weakly=True), dtype=bool)
 
 
+def distinct_non_dominated(returns: np.ndarray, lengths: list[int], decimals: int = 6) -> list[int]:
+    """Indices of one entry per distinct non-dominated return (equal to `decimals`), the shortest
+    of equal ones, in the order each distinct return first occurs."""
+    returns = np.asarray(returns, dtype=np.float64)
+    chosen: dict[bytes, int] = {}
+    for i in np.flatnonzero(non_dominated_mask(returns)):
+        key = np.round(returns[i], decimals).tobytes()
+        if key not in chosen or lengths[i] < lengths[chosen[key]]:
+            chosen[key] = int(i)
+    return list(chosen.values())
+
+
 def crowding_distance(points: np.ndarray) -> np.ndarray:
     """NSGA-II crowding distance (Deb et al.) of each point, objectives normalised by their range.
 
@@ -169,15 +181,8 @@ class EpisodeBuffer:
         """One episode per distinct non-dominated return (the shortest of equal returns)."""
         if not self.episodes:
             return []
-        returns = self.returns()
-        mask = non_dominated_mask(returns)
-        chosen: dict[bytes, Episode] = {}
-        for i in np.flatnonzero(mask):
-            episode = self.episodes[i]
-            key = np.round(returns[i], 6).tobytes()
-            if key not in chosen or episode.length < chosen[key].length:
-                chosen[key] = episode
-        return list(chosen.values())
+        lengths = [e.length for e in self.episodes]
+        return [self.episodes[i] for i in distinct_non_dominated(self.returns(), lengths)]
 
     def _flatten(self) -> tuple[np.ndarray, ...]:
         if self._flat is None:

@@ -267,48 +267,26 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def evaluate_checkpoint(path: Path, episodes: int, seed: int) -> dict[str, Any]:
-    """The points and metrics `pcn eval --json` prints."""
+    """The points and metrics `pcn eval --json` prints: every command of the checkpoint's front
+    rolled out `episodes` times (seeds seed, seed + 1, ...), scored with fidelity included."""
     import agent.envs as envs
     from agent.checkpoint import load_checkpoint
-    from agent.metrics import indicators
-    from agent.rollout import episode_return
+    from agent.evaluation import Scorer, evaluate_commands, point_dicts
 
     checkpoint = load_checkpoint(path)
+    meta = checkpoint.meta
+    commands = [(np.array(p.desired_return), p.desired_horizon) for p in checkpoint.front.points]
     env = checkpoint.make_env()
-    points = []
     try:
-        for point in checkpoint.front.points:
-            achieved = [
-                episode_return(
-                    checkpoint.policy,
-                    env,
-                    np.array(point.desired_return),
-                    point.desired_horizon,
-                    seed=seed + k,
-                )[0]
-                for k in range(episodes)
-            ]
-            points.append(
-                {
-                    "desired_return": point.desired_return,
-                    "desired_horizon": point.desired_horizon,
-                    "achieved_return": [float(x) for x in np.mean(achieved, axis=0)],
-                }
-            )
+        points = evaluate_commands(checkpoint.policy, env, commands, [seed + k for k in range(episodes)])
     finally:
         env.close()
-    meta = checkpoint.meta
-    achieved_returns = np.array([p["achieved_return"] for p in points]).reshape(-1, meta.model.reward_dim)
-    metrics = indicators(
-        achieved_returns,
-        np.array(meta.ref_point),
-        meta.config.get("num_eval_weights", 50),
-        envs.known_front(meta.env.id),
-    )
+    scorer = Scorer(np.array(meta.ref_point), meta.config.get("num_eval_weights", 50), envs.known_front(meta.env.id))
+    metrics = scorer.score(points)
     return {
         "checkpoint": str(path),
         "env": meta.env.id,
-        "points": points,
+        "points": point_dicts(points),
         "metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
     }
 
@@ -320,11 +298,21 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
         return 0
-    lines = [f"{result['env']}: {len(result['points'])} commands"]
-    for p in result["points"]:
+    from agent.evaluation import FIDELITY_TOLERANCE, command_shortfall, objective_range
+
+    points = result["points"]
+    lines = [f"{result['env']}: {len(points)} commands"]
+    desired_returns = np.array([p["desired_return"] for p in points], dtype=np.float64)
+    value_range = objective_range(desired_returns) if len(points) else np.ones(0)
+    for p in points:
         desired = ", ".join(f"{x:.2f}" for x in p["desired_return"])
         achieved = ", ".join(f"{x:.2f}" for x in p["achieved_return"])
-        lines.append(f"  desired ({desired}) in {p['desired_horizon']:.0f} steps -> achieved ({achieved})")
+        worst = float(command_shortfall(p["desired_return"], p["achieved_return"], value_range).max())
+        verdict = "delivered" if worst <= FIDELITY_TOLERANCE else f"short by {worst:.0%} of a range"
+        lines.append(
+            f"  desired ({desired}) in {p['desired_horizon']:.0f} steps -> achieved ({achieved}) "
+            f"in {p['length']:.0f}: {verdict}"
+        )
     lines += [f"{k:>22}: {v:.6g}" if v is not None else f"{k:>22}: n/a" for k, v in result["metrics"].items()]
     sys.stdout.write("\n".join(lines) + "\n")
     return 0

@@ -35,10 +35,10 @@ import numpy as np
 import torch
 
 import agent.envs as envs
+from agent.buffer import distinct_non_dominated
 from agent.commands import sample_evaluation_commands
 from agent.config import preset_config
-from agent.metrics import indicators
-from agent.rollout import episode_return
+from agent.evaluation import Scorer, evaluate_commands, point_dicts, run_episode
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +60,7 @@ ENVIRONMENTS = (
 RESULT_FORMAT_VERSION = 1
 NUM_EVAL_WEIGHTS = 50  # expected utility, and CAPQL's evaluation weights
 CURVE_POINTS = 10  # evaluations along training, where the algorithm can be paused
+CURVE_METRICS = ("hypervolume", "expected_utility", "fidelity", "mean_shortfall")
 
 
 @dataclass
@@ -115,28 +116,18 @@ class MorlPCNPolicy:
         return np.clip(out.numpy(), self.low, self.high)
 
 
-def evaluate_commands(policy: Any, env: Any, commands: list[tuple[np.ndarray, float]]) -> list[dict[str, Any]]:
-    """One deterministic rollout per command; the points of a front file."""
-    points = []
-    for desired_return, desired_horizon in commands:
-        achieved, length = episode_return(policy, env, desired_return, desired_horizon, seed=0)
-        points.append(
-            {
-                "desired_return": [float(x) for x in desired_return],
-                "desired_horizon": float(desired_horizon),
-                "achieved_return": [float(x) for x in achieved],
-                "length": length,
-            }
-        )
-    return points
-
-
 def evaluate_fixed(policies: list[tuple[dict[str, Any], FixedPolicy]], env: Any) -> list[dict[str, Any]]:
+    """One episode per weight- or member-conditioned policy (the command it is handed is ignored)."""
     points = []
     for label, policy in policies:
-        achieved, length = episode_return(policy, env, np.zeros(policy.reward_dim), 1, seed=0)
+        achieved, length = run_episode(policy, env, np.zeros(policy.reward_dim), 1, seed=0)
         points.append({**label, "achieved_return": [float(x) for x in achieved], "length": length})
     return points
+
+
+def evaluate_pcn(policy: Any, env: Any, commands: list[tuple[np.ndarray, float]]) -> list[dict[str, Any]]:
+    """One deterministic rollout from seed 0 per command; the points of a result file."""
+    return point_dicts(evaluate_commands(policy, env, commands, [0]))
 
 
 def _bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +135,19 @@ def _bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _curve_entry(step: int, points: list[dict[str, Any]], env_id: str) -> dict[str, float]:
+    metrics = _score(points, env_id)
+    entry = {"step": float(step)}
+    entry.update({k: metrics[k] for k in CURVE_METRICS if k in metrics})
+    return entry
+
+
+def _score(points: list[dict[str, Any]], env_id: str) -> dict[str, float]:
+    """The indicators of a result's points; fidelity too where the points carry commands."""
+    scorer = Scorer.for_env(env_id, num_weights=NUM_EVAL_WEIGHTS)
     achieved = np.array([p["achieved_return"] for p in points], dtype=np.float64)
-    metrics = indicators(achieved, envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS, envs.known_front(env_id))
-    return {"step": float(step), "hypervolume": metrics["hypervolume"], "expected_utility": metrics["expected_utility"]}
+    commanded = bool(points) and "desired_return" in points[0]
+    desired = np.array([p["desired_return"] for p in points], dtype=np.float64) if commanded else None
+    return scorer.score_returns(achieved, desired)
 
 
 @contextlib.contextmanager
@@ -182,38 +183,24 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
 
     class CurveCallback(Callback):
         def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list) -> None:
-            curve.append(
-                {
-                    "step": float(step),
-                    "hypervolume": metrics["hypervolume"],
-                    "expected_utility": metrics["expected_utility"],
-                }
-            )
+            curve.append({"step": float(step), **{k: metrics[k] for k in CURVE_METRICS if k in metrics}})
 
     trainer = PCNTrainer(config, [CurveCallback()])
     start = time.perf_counter()
     result = trainer.train()
     elapsed = time.perf_counter() - start
     commands = with_samples(trainer.evaluation_commands(), env_id, seed, samples)
-    points = evaluate_commands(trainer.policy, trainer.eval_env, commands)
+    points = evaluate_pcn(trainer.policy, trainer.eval_env, commands)
     trainer.close()
     return Result(points, result.steps, elapsed, config.to_dict(), curve)
 
 
 def _morl_pcn_commands(morl: Any, limit: int) -> list[tuple[np.ndarray, float]]:
     """morl-baselines' PCN's commands, chosen by our rule: the distinct non-dominated returns of its buffer."""
-    from agent.buffer import non_dominated_mask
-
     returns = np.array([e[2][0].reward for e in morl.experience_replay], dtype=np.float64)
     lengths = [len(e[2]) for e in morl.experience_replay]
-    seen: set[bytes] = set()
-    commands = []
-    for i in np.flatnonzero(non_dominated_mask(returns)):
-        key = np.round(returns[i], 6).tobytes()
-        if key not in seen:
-            seen.add(key)
-            commands.append((returns[i].astype(np.float32), float(lengths[i])))
-    return commands[:limit]
+    chosen = distinct_non_dominated(returns, lengths)
+    return [(returns[i].astype(np.float32), float(lengths[i])) for i in chosen][:limit]
 
 
 def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best: bool = False) -> Result:
@@ -253,18 +240,17 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
     )
     low, high = _bounds(eval_env)
     policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
-    ref_point = np.asarray(envs.REF_POINTS[env_id], dtype=np.float64)
     best: tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]] | None = None
     curve: list[dict[str, float]] = []
 
     def evaluate_and_keep() -> None:
         nonlocal best
         commands = _morl_pcn_commands(morl, preset.eval_max_points)
-        points = evaluate_commands(policy, eval_env, commands)
+        points = evaluate_pcn(policy, eval_env, commands)
         morl.global_step += int(sum(p["length"] for p in points))
-        achieved = np.array([p["achieved_return"] for p in points], dtype=np.float64).reshape(-1, ref_point.size)
-        metrics = indicators(achieved, ref_point, NUM_EVAL_WEIGHTS, envs.known_front(env_id))
-        curve.append({"step": float(morl.global_step), **{k: metrics[k] for k in ("hypervolume", "expected_utility")}})
+        entry = _curve_entry(morl.global_step, points, env_id)
+        curve.append(entry)
+        metrics = entry
         if best is None or metrics["hypervolume"] >= best[0]:
             weights = {k: v.detach().clone() for k, v in morl.model.state_dict().items()}
             best = (metrics["hypervolume"], weights, commands)
@@ -305,7 +291,7 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
     elapsed = time.perf_counter() - start
     commands = with_samples(commands, env_id, seed, samples)
     hyper = {**hyper, "keep_best": keep_best}
-    return Result(evaluate_commands(policy, eval_env, commands), int(morl.global_step), elapsed, hyper, curve)
+    return Result(evaluate_pcn(policy, eval_env, commands), int(morl.global_step), elapsed, hyper, curve)
 
 
 CAPQL_HYPER = {
@@ -430,11 +416,7 @@ def supported(algorithm: str, env_id: str) -> bool:
 def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, command: str) -> Path:
     torch.set_num_threads(1)
     result = RUNNERS[algorithm](env_id, seed, steps)
-    achieved = np.array([p["achieved_return"] for p in result.points], dtype=np.float64)
-    reward_dim = len(envs.REF_POINTS[env_id])
-    metrics = indicators(
-        achieved.reshape(-1, reward_dim), envs.REF_POINTS[env_id], NUM_EVAL_WEIGHTS, envs.known_front(env_id)
-    )
+    metrics = _score(result.points, env_id)
     payload = {
         "format_version": RESULT_FORMAT_VERSION,
         "algorithm": algorithm,

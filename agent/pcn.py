@@ -28,11 +28,11 @@ from agent.buffer import EpisodeBuffer, crowding_distance, non_dominated_mask
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
+from agent.evaluation import Scorer, evaluate_commands, point_dicts
 from agent.exploration import Exploration, noise_ratio
-from agent.metrics import hypervolume, indicators, pareto_front
+from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
 from agent.objectives import objective_names
-from agent.rollout import episode_return
 
 logger = logging.getLogger(__name__)
 
@@ -125,6 +125,7 @@ class PCNTrainer:
             if values.shape != (size,):
                 raise ValueError(f"{name} needs {size} values for {config.env_id}, got {values.size}")
         self.known_front = envs.known_front(config.env_id)
+        self.scorer = Scorer(self.ref_point, config.num_eval_weights, self.known_front)
 
         spec = ModelSpec(self.obs_dim, self.action_dim, d, config.hidden_dim, self.continuous, bool(tanh_output))
         self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
@@ -330,21 +331,9 @@ class PCNTrainer:
             self.config.horizon_decrement,
         )
 
-    def _evaluate_command(self, desired_return: np.ndarray, desired_horizon: float) -> dict[str, Any]:
-        achieved, length = episode_return(
-            self.policy,
-            self.eval_env,
-            desired_return,
-            desired_horizon,
-            seed=int(self.eval_rng.integers(2**31 - 1)),
-        )
-        return {
-            "desired_return": [float(x) for x in desired_return],
-            "desired_horizon": desired_horizon,
-            "achieved_returns": [[float(x) for x in achieved]],
-            "achieved_return": [float(x) for x in achieved],
-            "length": float(length),
-        }
+    def _evaluation_seeds(self, count: int) -> list[list[int | None]]:
+        """One fresh seed per rollout from the evaluation generator."""
+        return [[int(self.eval_rng.integers(2**31 - 1))] for _ in range(count)]
 
     def evaluate(self) -> tuple[dict[str, float], list[dict[str, Any]]]:
         """Greedy rollouts of every evaluation command; the indicators of the achieved front.
@@ -353,27 +342,30 @@ class PCNTrainer:
         return is non-dominated among all achieved returns (and new) join the front.
         """
         commands = self.evaluation_commands()
-        points = [self._evaluate_command(r, h) for r, h in commands]
-        sampled = [self._evaluate_command(r, h) for r, h in self.sampled_commands(commands)]
-        spent = int(sum(p["length"] for p in points + sampled))
+        points = evaluate_commands(self.policy, self.eval_env, commands, self._evaluation_seeds(len(commands)))
+        sampled_commands = self.sampled_commands(commands)
+        sampled = evaluate_commands(
+            self.policy, self.eval_env, sampled_commands, self._evaluation_seeds(len(sampled_commands))
+        )
+        spent = int(sum(p.length for p in points + sampled))
         if sampled:
-            everything = np.array([p["achieved_return"] for p in points + sampled])
+            everything = np.array([p.achieved_return for p in points + sampled])
             keep = non_dominated_mask(everything)[len(points) :]
-            seen = {tuple(p["achieved_return"]) for p in points}
+            seen = {tuple(p.achieved_return) for p in points}
             for point, kept in zip(sampled, keep, strict=True):
-                if kept and tuple(point["achieved_return"]) not in seen:
-                    seen.add(tuple(point["achieved_return"]))
+                if kept and tuple(point.achieved_return) not in seen:
+                    seen.add(tuple(point.achieved_return))
                     points.append(point)
-        achieved_returns = np.array([p["achieved_return"] for p in points]).reshape(-1, self.reward_dim)
-        metrics = indicators(achieved_returns, self.ref_point, self.config.num_eval_weights, self.known_front)
-        self.last_eval, self.last_points = metrics, points
+        metrics = self.scorer.score(points)
+        point_list = point_dicts(points)
+        self.last_eval, self.last_points = metrics, point_list
         self.eval_steps += spent
         if self.config.keep_best:
             self.global_step += spent
             if self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]:
                 weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
-                self.best = _Snapshot(self.global_step, weights, commands, metrics, points)
-        return metrics, points
+                self.best = _Snapshot(self.global_step, weights, commands, metrics, point_list)
+        return metrics, point_list
 
     def restore_best(self) -> None:
         """Make the kept evaluation's weights, commands and front the trainer's (after keep_best)."""

@@ -35,9 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from agent.compare import evaluate_commands
     from agent.config import preset_config
-    from agent.metrics import indicators
+    from agent.evaluation import evaluate_commands
     from agent.pcn import PCNTrainer
     from agent.rollout import rollout
 
@@ -71,12 +70,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{longer} of {len(episodes)} commands took more steps than their episode")
     # top(n) is a prefix of top(100) (sorted by score), so each command is rolled out once
     top = trainer.buffer.top(100)
-    points = evaluate_commands(trainer.policy, trainer.eval_env, [(e.episode_return, float(e.length)) for e in top])
-    achieved = np.array([p["achieved_return"] for p in points])
+    points = evaluate_commands(
+        trainer.policy, trainer.eval_env, [(e.episode_return, float(e.length)) for e in top], [0]
+    )
     for count in (10, 30, 100):
-        metrics = indicators(achieved[:count], trainer.ref_point, config.num_eval_weights, trainer.known_front)
-        ratio = metrics["hypervolume_ratio"]
-        print(f"top {count} episodes by dominating score as commands: hypervolume / true {ratio:.3f}")
+        metrics = trainer.scorer.score(points[:count])
+        print(
+            f"top {count} episodes by dominating score as commands: hypervolume / true "
+            f"{metrics['hypervolume_ratio']:.3f}, fidelity {metrics['fidelity']:.2f}"
+        )
     trainer.close()
     return 0
 

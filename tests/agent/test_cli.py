@@ -69,7 +69,11 @@ def test_train_writes_checkpoint_and_run_then_eval_json_matches(tmp_path: Path) 
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     assert set(result) >= {"points", "metrics"}
-    assert set(result["points"][0]) == {"desired_return", "desired_horizon", "achieved_return"}
+    # every evaluator returns front points: the command, each rollout's return, their mean, the length
+    first = result["points"][0]
+    assert set(first) == {"desired_return", "desired_horizon", "achieved_returns", "achieved_return", "length"}
+    assert len(first["achieved_returns"]) == 2 and 1 <= first["length"] <= 6
+    assert 0.0 <= result["metrics"]["fidelity"] <= 1.0 and result["metrics"]["mean_shortfall"] >= 0.0
     # the deterministic env gives the same returns as the in-process evaluator
     again = evaluate_checkpoint(out, episodes=2, seed=0)
     assert again["points"] == result["points"]

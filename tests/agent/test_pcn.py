@@ -197,7 +197,7 @@ def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
 
 def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Path) -> None:
     from agent.callbacks import Callback
-    from agent.compare import evaluate_commands
+    from agent.compare import evaluate_pcn
 
     evaluations: list[tuple[float, list[dict]]] = []
 
@@ -239,12 +239,12 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     assert trainer.eval_steps == spent > 0
     assert result.steps == trainer.global_step == collected[0] + spent
     # the kept weights and commands reproduce the kept front, in process and from the checkpoint
-    again = evaluate_commands(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
+    again = evaluate_pcn(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
     assert [p["achieved_return"] for p in again] == [p["achieved_return"] for p in best_points]
     checkpoint = load_checkpoint(trainer.save(tmp_path / "ck"))
     assert [p.achieved_return for p in checkpoint.front.points] == [p["achieved_return"] for p in best_points]
     first = best_points[0]
-    replay = evaluate_commands(
+    replay = evaluate_pcn(
         checkpoint.policy,
         checkpoint.make_env(),
         [(np.asarray(first["desired_return"], np.float32), first["desired_horizon"])],

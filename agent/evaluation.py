@@ -1,0 +1,193 @@
+"""Evaluation, in one place: roll commands out through the one rollout generator and score the front.
+
+Every evaluator of this project goes through here: the trainer's periodic evaluation, `pcn eval`,
+`pcn compare` (both PCNs, and the weight- or member-conditioned baselines, which get a dummy
+command), the server's REST rollouts and the viser view. Each returns `FrontPoint`s (the model
+checkpoint's front.json stores) and scores them with one `Scorer`, which holds the environment's
+reference point, evaluation weights and known front, so no caller looks them up on its own.
+
+Besides the usual indicators (`agent.metrics.indicators`) a conditioned policy has one more:
+**fidelity**, whether it delivers what it is asked. For each evaluated command the *shortfall* on
+objective k is how far the achieved return falls below the desired one, divided by that objective's
+range (exceeding the command costs nothing):
+
+    shortfall_k = max(0, desired_k - achieved_k) / range_k
+
+A command is *delivered* when every objective's shortfall is at most the tolerance (5%).
+`fidelity` is the share of commands delivered, `mean_shortfall` the mean over commands of their
+worst objective's shortfall. The range of an objective is the spread (max - min) of the desired
+returns of the commands evaluated together (the front's extent on that objective); where every
+command asks the same value it is that value's magnitude (1 where that is 0), so a single command
+is still judged on a sensible scale.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agent.checkpoint import FrontPoint
+from agent.metrics import indicators
+from agent.model import ActingPolicy
+from agent.rollout import rollout
+
+Command = tuple[np.ndarray, float]
+"""A desired return vector and a desired horizon."""
+
+FIDELITY_TOLERANCE = 0.05
+"""Largest normalised shortfall on any objective for which a command counts as delivered."""
+
+
+# --------------------------------------------------------------------------- rolling out
+def run_episode(
+    policy: ActingPolicy,
+    env: gym.Env,
+    desired_return: np.ndarray,
+    desired_horizon: float,
+    seed: int | None = None,
+    max_steps: int | None = None,
+) -> tuple[np.ndarray, int]:
+    """One whole rollout through the rollout generator: (achieved return, length)."""
+    accrued = np.zeros(policy.reward_dim)
+    length = 0
+    for record in rollout(policy, env, desired_return, desired_horizon, seed=seed, max_steps=max_steps):
+        accrued, length = record.accrued_return, record.t + 1
+    return np.asarray(accrued, dtype=np.float64), length
+
+
+def evaluate_command(
+    policy: ActingPolicy,
+    env: gym.Env,
+    desired_return: np.ndarray,
+    desired_horizon: float,
+    seeds: Sequence[int | None],
+    max_steps: int | None = None,
+) -> FrontPoint:
+    """Roll one command out once per seed; the point holds every achieved return and their mean."""
+    if not seeds:
+        raise ValueError("evaluate_command needs at least one seed")
+    episodes = [run_episode(policy, env, desired_return, desired_horizon, seed, max_steps) for seed in seeds]
+    achieved = [[float(x) for x in achieved] for achieved, _ in episodes]
+    return FrontPoint(
+        desired_return=[float(x) for x in desired_return],
+        desired_horizon=float(desired_horizon),
+        achieved_returns=achieved,
+        achieved_return=[float(x) for x in np.mean(achieved, axis=0)],
+        length=float(np.mean([length for _, length in episodes])),
+    )
+
+
+def evaluate_commands(
+    policy: ActingPolicy,
+    env: gym.Env,
+    commands: Sequence[Command],
+    seeds: Sequence[Sequence[int | None]] | Sequence[int | None],
+    max_steps: int | None = None,
+) -> list[FrontPoint]:
+    """One `FrontPoint` per command. `seeds` is either one list of seeds used for every command
+    (`[0]`: one rollout from seed 0 each, as `pcn compare` does) or one list per command."""
+    per_command = _seeds_per_command(seeds, len(commands))
+    return [
+        evaluate_command(policy, env, desired_return, desired_horizon, command_seeds, max_steps)
+        for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)
+    ]
+
+
+def _seeds_per_command(
+    seeds: Sequence[Sequence[int | None]] | Sequence[int | None], count: int
+) -> list[list[int | None]]:
+    if len(seeds) > 0 and all(isinstance(s, Sequence) for s in seeds):
+        nested = [list(s) for s in seeds]  # type: ignore[arg-type]
+        if len(nested) != count:
+            raise ValueError(f"{len(nested)} seed lists for {count} commands")
+        return nested
+    flat: list[int | None] = [s for s in seeds if not isinstance(s, Sequence)]
+    return [list(flat) for _ in range(count)]
+
+
+# --------------------------------------------------------------------------- fidelity
+def objective_range(desired_returns: np.ndarray) -> np.ndarray:
+    """Per objective, the scale shortfalls are measured on: the spread of the desired returns, or
+    where they do not spread, the magnitude of the one value asked (1 where that is 0)."""
+    desired = np.atleast_2d(np.asarray(desired_returns, dtype=np.float64))
+    spread = np.ptp(desired, axis=0)
+    magnitude = np.abs(desired).max(axis=0)
+    fallback = np.where(magnitude > 0, magnitude, 1.0)
+    return np.where(spread > 0, spread, fallback)
+
+
+def command_shortfall(desired_return: np.ndarray, achieved_return: np.ndarray, value_range: np.ndarray) -> np.ndarray:
+    """Per objective, how far the achieved return falls below the desired one, as a share of the
+    objective's range (0 where the command is met or exceeded). Works on single points or batches."""
+    desired = np.asarray(desired_return, dtype=np.float64)
+    achieved = np.asarray(achieved_return, dtype=np.float64)
+    scale = np.asarray(value_range, dtype=np.float64)
+    if np.any(scale <= 0) or not np.all(np.isfinite(scale)):
+        raise ValueError(f"objective ranges must be positive and finite, got {scale}")
+    return np.maximum(desired - achieved, 0.0) / scale
+
+
+def fidelity(
+    desired_returns: np.ndarray,
+    achieved_returns: np.ndarray,
+    value_range: np.ndarray | None = None,
+    tolerance: float = FIDELITY_TOLERANCE,
+) -> dict[str, float]:
+    """`fidelity` (share of commands delivered within `tolerance` on every objective) and
+    `mean_shortfall` (mean of each command's worst normalised shortfall) of a set of commands."""
+    desired = np.atleast_2d(np.asarray(desired_returns, dtype=np.float64))
+    achieved = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
+    if desired.shape != achieved.shape:
+        raise ValueError(f"desired {desired.shape} and achieved {achieved.shape} returns differ in shape")
+    if desired.shape[0] == 0:
+        return {"fidelity": float("nan"), "mean_shortfall": float("nan")}
+    scale = objective_range(desired) if value_range is None else np.asarray(value_range, dtype=np.float64)
+    worst = command_shortfall(desired, achieved, scale).max(axis=1)
+    return {"fidelity": float(np.mean(worst <= tolerance)), "mean_shortfall": float(np.mean(worst))}
+
+
+# --------------------------------------------------------------------------- scoring
+@dataclass(frozen=True)
+class Scorer:
+    """What scoring a front needs of its environment: reference point, weights, known front."""
+
+    ref_point: np.ndarray
+    num_weights: int = 50
+    known_front: np.ndarray | None = None
+
+    @classmethod
+    def for_env(cls, env_id: str, ref_point: Sequence[float] | None = None, num_weights: int = 50) -> Scorer:
+        """The documented reference point and known front of `env_id` (`ref_point` overrides)."""
+        import agent.envs as envs
+
+        ref = ref_point if ref_point is not None else envs.REF_POINTS.get(env_id)
+        if ref is None:
+            raise ValueError(f"no documented reference point for {env_id}; pass ref_point")
+        return cls(np.asarray(ref, dtype=np.float64), num_weights, envs.known_front(env_id))
+
+    def score(self, points: Sequence[FrontPoint], value_range: np.ndarray | None = None) -> dict[str, float]:
+        """The indicators of the points' achieved returns, and their fidelity to the commands."""
+        dim = self.ref_point.size
+        achieved = np.array([p.achieved_return for p in points], dtype=np.float64).reshape(-1, dim)
+        desired = np.array([p.desired_return for p in points], dtype=np.float64).reshape(-1, dim)
+        return self.score_returns(achieved, desired, value_range)
+
+    def score_returns(
+        self, achieved: np.ndarray, desired: np.ndarray | None = None, value_range: np.ndarray | None = None
+    ) -> dict[str, float]:
+        """The indicators of a set of achieved returns; fidelity too where the commands are given
+        (policies conditioned on weights, like CAPQL's, are asked no command)."""
+        achieved = np.asarray(achieved, dtype=np.float64).reshape(-1, self.ref_point.size)
+        metrics = indicators(achieved, self.ref_point, self.num_weights, self.known_front)
+        if desired is not None:
+            metrics.update(fidelity(desired, achieved, value_range))
+        return metrics
+
+
+def point_dicts(points: Sequence[FrontPoint]) -> list[dict[str, Any]]:
+    """The points as plain dictionaries (result files, the run store, the trainer's last front)."""
+    return [p.model_dump() for p in points]

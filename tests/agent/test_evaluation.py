@@ -1,0 +1,93 @@
+"""The one evaluator: front points from real rollouts, and the fidelity indicator on hand-computed cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import agent.envs as envs
+from agent.evaluation import (
+    Scorer,
+    command_shortfall,
+    evaluate_commands,
+    fidelity,
+    objective_range,
+)
+from agent.metrics import indicators
+from agent.pcn import make_env
+
+
+class ConstantPolicy:
+    """Acts the same in every state: CCDST's action 1.0 heads straight down."""
+
+    reward_dim = 2
+    continuous = True
+    max_return = np.array([0.0, 6.0], dtype=np.float32)
+
+    def __init__(self, action: float) -> None:
+        self.action = action
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        return np.full((observation.shape[0], 1), self.action, dtype=np.float32)
+
+
+def test_shortfall_is_the_gap_below_the_command_over_the_range() -> None:
+    # 1 below on the first objective (range 7), 0.5 above on the second (costs nothing)
+    shortfall = command_shortfall([-3.0, 5.0], [-4.0, 5.5], [7.0, 6.0])
+    np.testing.assert_allclose(shortfall, [1 / 7, 0.0])
+    with pytest.raises(ValueError, match="positive"):
+        command_shortfall([0.0], [0.0], [0.0])
+
+
+def test_fidelity_counts_commands_within_tolerance_on_every_objective() -> None:
+    desired = np.array([[-1.0, 1.0], [-3.0, 5.0], [-5.0, 5.8]])
+    # range: (4, 4.8). Shortfalls: first exact; second 0.1/4 = 0.025 and 0.3/4.8 = 0.0625;
+    # third exceeds on time, 0.2/4.8 = 0.0417 on treasure
+    achieved = np.array([[-1.0, 1.0], [-3.1, 4.7], [-4.0, 5.6]])
+    np.testing.assert_allclose(objective_range(desired), [4.0, 4.8])
+    result = fidelity(desired, achieved)
+    assert result["fidelity"] == pytest.approx(2 / 3)
+    assert result["mean_shortfall"] == pytest.approx((0.0 + 0.3 / 4.8 + 0.2 / 4.8) / 3)
+    # a looser tolerance delivers all three
+    assert fidelity(desired, achieved, tolerance=0.07)["fidelity"] == 1.0
+
+
+def test_a_single_command_is_judged_on_its_own_magnitude() -> None:
+    np.testing.assert_allclose(objective_range(np.array([[-3.0, 0.0]])), [3.0, 1.0])
+    result = fidelity(np.array([[-3.0, 0.0]]), np.array([[-3.3, 0.0]]))
+    assert result == {"fidelity": 0.0, "mean_shortfall": pytest.approx(0.1)}
+    assert math.isnan(fidelity(np.zeros((0, 2)), np.zeros((0, 2)))["fidelity"])
+
+
+def test_evaluate_commands_rolls_out_the_real_environment() -> None:
+    env = make_env("ccdst-v0")
+    down = ConstantPolicy(1.0)  # straight down: the treasure at depth 1, worth 1, in one step
+    commands = [(np.array([-1.0, 1.0]), 1.0), (np.array([-3.0, 5.0]), 3.0)]
+    points = evaluate_commands(down, env, commands, [0, 1])
+    assert [p.desired_return for p in points] == [[-1.0, 1.0], [-3.0, 5.0]]
+    for point in points:
+        assert point.achieved_returns == [[-1.0, 1.0], [-1.0, 1.0]]  # one per seed
+        assert point.achieved_return == [-1.0, 1.0] and point.length == 1.0
+    scorer = Scorer.for_env("ccdst-v0")
+    metrics = scorer.score(points)
+    # the first command is delivered, the second misses 4 of treasure on a range of 4
+    assert metrics["fidelity"] == 0.5
+    assert metrics["mean_shortfall"] == pytest.approx((0.0 + 4.0 / 4.0) / 2)
+    plain = indicators(np.array([[-1.0, 1.0]] * 2), envs.REF_POINTS["ccdst-v0"], 50, envs.known_front("ccdst-v0"))
+    assert metrics["hypervolume"] == plain["hypervolume"] == pytest.approx(6.0 * 1.0)
+    # one list of seeds per command is honoured too
+    per_command = evaluate_commands(down, env, commands, [[3], [4, 5, 6]])
+    assert [len(p.achieved_returns) for p in per_command] == [1, 3]
+    with pytest.raises(ValueError, match="seed lists"):
+        evaluate_commands(down, env, commands, [[3]])
+    env.close()
+
+
+def test_weight_conditioned_results_get_no_fidelity() -> None:
+    scorer = Scorer.for_env("ccdst-v0")
+    metrics = scorer.score_returns(np.array([[-1.0, 1.0]]))
+    assert "fidelity" not in metrics and metrics["hypervolume"] == pytest.approx(6.0)
+    with pytest.raises(ValueError, match="reference point"):
+        Scorer.for_env("no-such-env-v0")
