@@ -7,7 +7,7 @@ STORE  ?= runs/store.sqlite
 STAMP  := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: setup demo test test-fast lint format bench bench-server report screenshots clean chromium
+.PHONY: setup demo test test-fast lint format protocol bench bench-server report screenshots clean chromium
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11" >&2; exit 1; }
@@ -56,6 +56,10 @@ lint: $(TEST_STAMP)
 format: $(TEST_STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
+
+## protocol: regenerate frontend/protocol.js's message table from server/protocol.py
+protocol: $(STAMP)
+	$(BIN)/python -m server.protocol --write
 
 ## bench: throughput benchmark against morl-baselines' PCN (prints ratios; not a test)
 bench: $(TEST_STAMP)

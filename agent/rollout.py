@@ -7,12 +7,13 @@ just sum the rewards.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
+from agent.command import Command
 from agent.commands import advance_command
 from agent.model import ActingPolicy
 
@@ -41,15 +42,10 @@ class StepRecord:
         return self.terminated or self.truncated
 
 
-def validate_command(desired_return: np.ndarray, desired_horizon: float, reward_dim: int) -> None:
-    """Raise ValueError with a message a person can act on if the command is malformed."""
-    desired_return = np.asarray(desired_return, dtype=np.float64)
-    if desired_return.shape != (reward_dim,):
-        raise ValueError(f"desired_return needs {reward_dim} values, got {desired_return.size}")
-    if not np.all(np.isfinite(desired_return)):
-        raise ValueError("desired_return must be finite numbers (no NaN or infinity)")
-    if not np.isfinite(desired_horizon) or desired_horizon < 1 or float(desired_horizon) != int(desired_horizon):
-        raise ValueError(f"desired_horizon must be a positive integer, got {desired_horizon}")
+def validate_command(desired_return: np.ndarray, desired_horizon: float, reward_dim: int) -> Command:
+    """The command as a checked `Command` (float32); ValueError with a message a person can act on
+    if it is malformed. `Command.validated` is the one place commands are checked."""
+    return Command.validated(desired_return, desired_horizon, reward_dim)
 
 
 def rollout(
@@ -60,15 +56,31 @@ def rollout(
     seed: int | None = None,
     render: bool = False,
     max_steps: int | None = None,
-) -> Iterator[StepRecord]:
+) -> Generator[StepRecord, None, None]:
     """Roll out `policy` on `env` for the command, yielding a record per step until the episode ends.
 
-    `env` must have been made with render_mode="rgb_array" if `render` is true. The command counts
-    down as rewards arrive (clipped to the policy's max_return), exactly as during training.
+    The command is checked here, when called (ValueError), not at the first step. `env` must have
+    been made with render_mode="rgb_array" if `render` is true. The command counts down as rewards
+    arrive (clipped to the policy's max_return), exactly as during training.
     """
-    validate_command(desired_return, desired_horizon, policy.reward_dim)
-    command_return = np.asarray(desired_return, dtype=np.float32).copy()
-    command_horizon = np.array(desired_horizon, dtype=np.float32)
+    command = validate_command(desired_return, desired_horizon, policy.reward_dim)
+    return rollout_command(policy, env, command, seed=seed, render=render, max_steps=max_steps)
+
+
+def rollout_command(
+    policy: ActingPolicy,
+    env: gym.Env,
+    command: Command,
+    seed: int | None = None,
+    render: bool = False,
+    max_steps: int | None = None,
+) -> Generator[StepRecord, None, None]:
+    """`rollout` for an already validated `Command` (the server validates against its own limits
+    first). Closing the generator early ends the episode; the caller closes `env`."""
+    if command.desired_return.shape != (policy.reward_dim,):
+        raise ValueError(f"desired_return needs {policy.reward_dim} values, got {command.desired_return.size}")
+    command_return = command.desired_return.copy()
+    command_horizon = np.array(command.desired_horizon, dtype=np.float32)
     observation, _ = env.reset(seed=seed)
     accrued = np.zeros(policy.reward_dim, dtype=np.float64)
     t = 0

@@ -501,7 +501,7 @@ function wireClient() {
     }
   });
   client.on("hello", (hello) => {
-    state.maxHorizon = hello.max_horizon;
+    state.maxHorizon = hello.limits.max_horizon;
     if (hello.protocol_version !== PROTOCOL.version) {
       banner.show("protocol", "error", `The server speaks rollout protocol version ${hello.protocol_version}, this page version ${PROTOCOL.version}. Reload the page (the server may have been upgraded).`, [{ label: "Reload", onClick: () => location.reload() }]);
     }

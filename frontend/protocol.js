@@ -1,72 +1,370 @@
-// The rollout websocket's wire protocol, mirrored from server/protocol.py.
+// The rollout websocket's wire protocol, generated from server/protocol.py.
 //
-// The block between BEGIN and END is exactly what `python -m server.protocol` prints: every message
-// type and its fields. tests/server/test_protocol_sync.py fails when the two drift, so regenerate it
-// with `python -m server.protocol` when the server's messages change. The code below builds and
-// checks messages from this table, so a field added on one side only shows up here as an error.
+// The block between the GENERATED PROTOCOL markers is written by `python -m server.protocol --write`
+// (`make protocol`) from the server's JSON schema: every message type with its fields, each field's
+// bounds (minimum, maximum, maxItems, ...), the nested records (`step`, `limits`), the error codes
+// and done reasons. tests/server/test_protocol_sync.py fails when it differs from what the server
+// would write, so never edit it by hand. The code below builds and checks messages from this table,
+// so a field added on one side only shows up here as an error. The server's own limits (largest
+// horizon, ...) arrive in the `hello` message's `limits`, which `RolloutClient.limits` holds.
 
-// BEGIN PROTOCOL
+// BEGIN GENERATED PROTOCOL: `python -m server.protocol --write` (make protocol) writes this block from server/protocol.py; do not edit it by hand.
 export const PROTOCOL = {
-  "version": 2,
+  "version": 3,
   "client": {
-    "start": [
-      "checkpoint",
-      "desired_return",
-      "desired_horizon",
-      "seed",
-      "frames",
-      "frame_every",
-      "frame_fps",
-      "fps"
-    ],
-    "stop": []
+    "start": {
+      "checkpoint": {
+        "description": "registry id of the checkpoint",
+        "maxLength": 200,
+        "minLength": 1,
+        "type": "string"
+      },
+      "desired_return": {
+        "items": {
+          "maximum": 1000000000.0,
+          "minimum": -1000000000.0,
+          "type": "number"
+        },
+        "maxItems": 64,
+        "minItems": 1,
+        "type": "array"
+      },
+      "desired_horizon": {
+        "description": "desired horizon: a positive integer number of steps",
+        "minimum": 1,
+        "type": "integer"
+      },
+      "seed": {
+        "anyOf": [
+          {
+            "maximum": 2147483647,
+            "minimum": 0,
+            "type": "integer"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": 0,
+        "description": "environment seed (null: random)"
+      },
+      "frames": {
+        "default": false,
+        "description": "send JPEG frames of the env's render",
+        "type": "boolean"
+      },
+      "frame_every": {
+        "default": 1,
+        "description": "send a frame every n-th step",
+        "maximum": 10000,
+        "minimum": 1,
+        "type": "integer"
+      },
+      "frame_fps": {
+        "anyOf": [
+          {
+            "exclusiveMinimum": 0,
+            "maximum": 1000.0,
+            "type": "number"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "at most this many frames a second"
+      },
+      "fps": {
+        "anyOf": [
+          {
+            "exclusiveMinimum": 0,
+            "maximum": 10000.0,
+            "type": "number"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "pace the stream at most this many steps a second (null: as fast as the environment runs)"
+      }
+    },
+    "stop": {}
   },
   "server": {
-    "hello": [
-      "protocol_version",
-      "server_version",
-      "max_horizon",
-      "max_rollout_steps"
-    ],
-    "steps": [
-      "steps"
-    ],
-    "frame": [
-      "t",
-      "mime",
-      "width",
-      "height",
-      "data"
-    ],
-    "done": [
-      "checkpoint",
-      "seed",
-      "desired_return",
-      "desired_horizon",
-      "achieved_return",
-      "length",
-      "reason"
-    ],
-    "error": [
-      "code",
-      "message"
-    ]
+    "hello": {
+      "protocol_version": {
+        "default": 3,
+        "type": "integer"
+      },
+      "server_version": {
+        "type": "string"
+      },
+      "limits": {
+        "record": "limits"
+      }
+    },
+    "steps": {
+      "steps": {
+        "items": {
+          "record": "step"
+        },
+        "maxItems": 64,
+        "minItems": 1,
+        "type": "array"
+      }
+    },
+    "frame": {
+      "t": {
+        "type": "integer"
+      },
+      "mime": {
+        "const": "image/jpeg",
+        "default": "image/jpeg",
+        "type": "string"
+      },
+      "width": {
+        "type": "integer"
+      },
+      "height": {
+        "type": "integer"
+      },
+      "data": {
+        "description": "base64 of the JPEG bytes",
+        "type": "string"
+      }
+    },
+    "done": {
+      "checkpoint": {
+        "type": "string"
+      },
+      "seed": {
+        "anyOf": [
+          {
+            "type": "integer"
+          },
+          {
+            "type": "null"
+          }
+        ]
+      },
+      "desired_return": {
+        "description": "the command as started",
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "desired_horizon": {
+        "type": "integer"
+      },
+      "achieved_return": {
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "length": {
+        "description": "environment steps taken",
+        "type": "integer"
+      },
+      "reason": {
+        "enum": [
+          "terminated",
+          "truncated",
+          "stopped"
+        ],
+        "type": "string"
+      }
+    },
+    "error": {
+      "code": {
+        "enum": [
+          "bad_json",
+          "unknown_type",
+          "invalid_message",
+          "invalid_command",
+          "unauthorized",
+          "not_found",
+          "broken_checkpoint",
+          "busy",
+          "rollout_failed"
+        ],
+        "type": "string"
+      },
+      "message": {
+        "type": "string"
+      }
+    }
   },
   "records": {
-    "step": [
-      "t",
-      "observation",
-      "action",
-      "reward",
-      "accrued_return",
-      "desired_return",
-      "desired_horizon",
-      "terminated",
-      "truncated"
-    ]
-  }
+    "step": {
+      "t": {
+        "description": "0-based step index",
+        "type": "integer"
+      },
+      "observation": {
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "action": {
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "reward": {
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "accrued_return": {
+        "description": "sum of rewards up to and including this step",
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "desired_return": {
+        "description": "the remaining desired return after this step",
+        "items": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ]
+        },
+        "type": "array"
+      },
+      "desired_horizon": {
+        "anyOf": [
+          {
+            "type": "number"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "description": "the remaining desired horizon after this step"
+      },
+      "terminated": {
+        "type": "boolean"
+      },
+      "truncated": {
+        "type": "boolean"
+      }
+    },
+    "limits": {
+      "max_horizon": {
+        "description": "largest desired_horizon a command may ask for",
+        "type": "integer"
+      },
+      "max_rollout_steps": {
+        "description": "environment steps after which a rollout is truncated",
+        "type": "integer"
+      },
+      "max_episodes": {
+        "description": "most episodes of one REST rollout request",
+        "type": "integer"
+      },
+      "max_abs_return": {
+        "default": 1000000000.0,
+        "description": "desired_return entries lie in [-max_abs_return, max_abs_return]",
+        "type": "number"
+      },
+      "max_objectives": {
+        "default": 64,
+        "description": "most desired_return entries",
+        "type": "integer"
+      },
+      "max_seed": {
+        "default": 2147483647,
+        "description": "seeds lie in [0, max_seed] (or null: random)",
+        "type": "integer"
+      },
+      "max_frame_every": {
+        "default": 10000,
+        "description": "largest frame_every",
+        "type": "integer"
+      },
+      "max_frame_fps": {
+        "default": 1000.0,
+        "description": "largest frame_fps",
+        "type": "number"
+      },
+      "max_fps": {
+        "default": 10000.0,
+        "description": "largest fps (pace)",
+        "type": "number"
+      }
+    }
+  },
+  "error_codes": [
+    "bad_json",
+    "unknown_type",
+    "invalid_message",
+    "invalid_command",
+    "unauthorized",
+    "not_found",
+    "broken_checkpoint",
+    "busy",
+    "rollout_failed"
+  ],
+  "done_reasons": [
+    "terminated",
+    "truncated",
+    "stopped"
+  ]
 };
-// END PROTOCOL
+// END GENERATED PROTOCOL
 
 /** A message that does not fit the protocol table (from the server or about to be sent). */
 export class ProtocolMismatch extends Error {}
@@ -78,7 +376,7 @@ export class ProtocolMismatch extends Error {}
 export function clientMessage(type, fields = {}) {
   const known = PROTOCOL.client[type];
   if (!known) throw new ProtocolMismatch(`unknown client message type ${JSON.stringify(type)}`);
-  const extra = Object.keys(fields).filter((name) => !known.includes(name));
+  const extra = Object.keys(fields).filter((name) => !(name in known));
   if (extra.length) throw new ProtocolMismatch(`${type} has no field(s) ${extra.join(", ")}`);
   return { type, ...fields };
 }
@@ -101,11 +399,13 @@ export function parseServerMessage(text) {
     if (!Array.isArray(message.steps) || !message.steps.length) throw new ProtocolMismatch("steps message without steps");
     for (const step of message.steps) checkFields("step in a steps message", step, PROTOCOL.records.step);
   }
+  if (message.type === "hello") checkFields("limits in the hello message", message.limits, PROTOCOL.records.limits);
   return message;
 }
 
-function checkFields(what, object, known) {
+function checkFields(what, object, fields) {
   if (!object || typeof object !== "object") throw new ProtocolMismatch(`${what} is not an object`);
+  const known = Object.keys(fields);
   const missing = known.filter((name) => !(name in object));
   const extra = Object.keys(object).filter((name) => name !== "type" && !known.includes(name));
   if (missing.length || extra.length) {
@@ -144,6 +444,7 @@ export class RolloutClient {
     this.handlers = new Map();
     this.socket = null;
     this.hello = null;
+    this.limits = null; // the server's limits from its hello (see PROTOCOL.records.limits)
     this.running = false;
     this.attempt = 0;
     this.closed = false;
@@ -185,6 +486,7 @@ export class RolloutClient {
     if (message.type === "hello") {
       this.attempt = 0;
       this.hello = message;
+      this.limits = message.limits;
       this.emit("state", { state: "open" });
       for (const resolve of this.waiters.splice(0)) resolve(message);
     }

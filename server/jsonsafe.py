@@ -14,6 +14,8 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BeforeValidator, Field
 
+from agent.command import MAX_COMMAND_VALUE
+
 
 def finite_or_none(value: Any) -> float | None:
     """`value` as a float, or None if it is NaN, infinite or missing."""
@@ -57,7 +59,12 @@ def finite_json(value: Any) -> Any:
 JsonFloat = Annotated[float | None, BeforeValidator(finite_or_none)]
 """An outgoing float: NaN and infinities are stored (and so serialised) as null."""
 
-CommandValue = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+MAX_SEED = 2**31 - 1
+"""Largest seed a client may pass (numpy and Gymnasium take 32-bit seeds)."""
+MAX_OBJECTIVES = 64
+"""Most desired-return entries a request may carry (every environment here has far fewer)."""
+
+CommandValue = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COMMAND_VALUE, le=MAX_COMMAND_VALUE)]
 """An incoming desired-return entry: finite and small enough to stay finite in float32."""
 
 

@@ -19,21 +19,31 @@ and `error` whenever something is wrong (the connection stays open and usable).
   the screen), sent after the `steps` message holding the step of the same `t`, every `frame_every`-th step and at most
   `frame_fps` times a second; the last step's frame is always sent.
 
-The frontend mirrors this module in frontend/protocol.js; `describe_protocol()` (printed by
-`python -m server.protocol`) is what tests/server/test_protocol_sync.py compares it against.
+- `hello` carries the server's `limits` (the same object as GET /api/limits): what a command and a
+  `start` may ask of this server, so the page checks its form against the server it talks to.
+  (Version 2 sent `max_horizon` and `max_rollout_steps` at the top level of `hello`.)
+
+frontend/protocol.js is generated from this module's JSON schema: its block between
+`// BEGIN GENERATED PROTOCOL` and `// END GENERATED PROTOCOL` is written by
+`python -m server.protocol --write` (`make protocol`), every message type with its fields and
+their bounds, and `python -m server.protocol --check` (and tests/server/test_protocol_sync.py)
+fails when the file differs from what this module would write.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import sys
-from typing import Annotated, Any, Literal
+from pathlib import Path
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from server.jsonsafe import CommandValue, Horizon, JsonFloat
+from agent.command import MAX_COMMAND_VALUE
+from server.jsonsafe import MAX_OBJECTIVES, MAX_SEED, CommandValue, Horizon, JsonFloat
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAX_MESSAGE_BYTES = 64 * 1024  # of a client message
 MAX_STEPS_PER_MESSAGE = 64
 MAX_STEP_DELAY = 0.02  # seconds a ready step may wait for others to share its message
@@ -51,6 +61,10 @@ ErrorCode = Literal[
 ]
 DoneReason = Literal["terminated", "truncated", "stopped"]
 
+MAX_FRAME_EVERY = 10_000
+MAX_FRAME_FPS = 1000.0
+MAX_FPS = 10_000.0
+
 
 class _Message(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -62,16 +76,18 @@ class StartMessage(_Message):
 
     type: Literal["start"] = "start"
     checkpoint: str = Field(min_length=1, max_length=200, description="registry id of the checkpoint")
-    desired_return: list[CommandValue] = Field(min_length=1, max_length=64)
+    desired_return: list[CommandValue] = Field(min_length=1, max_length=MAX_OBJECTIVES)
     desired_horizon: Horizon
-    seed: int | None = Field(default=0, ge=0, le=2**31 - 1, description="environment seed (null: random)")
+    seed: int | None = Field(default=0, ge=0, le=MAX_SEED, description="environment seed (null: random)")
     frames: bool = Field(default=False, description="send JPEG frames of the env's render")
-    frame_every: int = Field(default=1, ge=1, le=10_000, description="send a frame every n-th step")
-    frame_fps: float | None = Field(default=None, gt=0, le=1000, description="at most this many frames a second")
+    frame_every: int = Field(default=1, ge=1, le=MAX_FRAME_EVERY, description="send a frame every n-th step")
+    frame_fps: float | None = Field(
+        default=None, gt=0, le=MAX_FRAME_FPS, description="at most this many frames a second"
+    )
     fps: float | None = Field(
         default=None,
         gt=0,
-        le=10_000,
+        le=MAX_FPS,
         description="pace the stream at most this many steps a second (null: as fast as the environment runs)",
     )
 
@@ -86,14 +102,32 @@ ClientMessage = Annotated[StartMessage | StopMessage, Field(discriminator="type"
 
 
 # ----------------------------------------------------------------------------- server -> client
+class Limits(_Message):
+    """What a command and a `start` may ask of this server (in `hello`, and at GET /api/limits).
+
+    The first three are the server's settings; the rest are this protocol's fixed bounds, repeated
+    here so a client reads every limit from one object."""
+
+    max_horizon: int = Field(description="largest desired_horizon a command may ask for")
+    max_rollout_steps: int = Field(description="environment steps after which a rollout is truncated")
+    max_episodes: int = Field(description="most episodes of one REST rollout request")
+    max_abs_return: float = Field(
+        default=MAX_COMMAND_VALUE, description="desired_return entries lie in [-max_abs_return, max_abs_return]"
+    )
+    max_objectives: int = Field(default=MAX_OBJECTIVES, description="most desired_return entries")
+    max_seed: int = Field(default=MAX_SEED, description="seeds lie in [0, max_seed] (or null: random)")
+    max_frame_every: int = Field(default=MAX_FRAME_EVERY, description="largest frame_every")
+    max_frame_fps: float = Field(default=MAX_FRAME_FPS, description="largest frame_fps")
+    max_fps: float = Field(default=MAX_FPS, description="largest fps (pace)")
+
+
 class HelloMessage(_Message):
     """Sent once on connect: the protocol version and the limits commands must respect."""
 
     type: Literal["hello"] = "hello"
     protocol_version: int = PROTOCOL_VERSION
     server_version: str
-    max_horizon: int
-    max_rollout_steps: int
+    limits: Limits
 
 
 class Step(_Message):
@@ -157,7 +191,7 @@ ServerMessage = Annotated[
 CLIENT_MESSAGES: tuple[type[_Message], ...] = (StartMessage, StopMessage)
 SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepsMessage, FrameMessage, DoneMessage, ErrorMessage)
 # Objects nested in messages (by name): their fields are part of the protocol too.
-RECORDS: dict[str, type[_Message]] = {"step": Step}
+RECORDS: dict[str, type[_Message]] = {"step": Step, "limits": Limits}
 _client_adapter: TypeAdapter[StartMessage | StopMessage] = TypeAdapter(ClientMessage)
 
 
@@ -215,7 +249,7 @@ def describe_protocol() -> dict[str, Any]:
 
 
 def protocol_json_schema() -> dict[str, Any]:
-    """The JSON schema of both message unions (for generating or checking client types)."""
+    """The JSON schema of both message unions (what frontend/protocol.js is generated from)."""
     return {
         "version": PROTOCOL_VERSION,
         "client": TypeAdapter(ClientMessage).json_schema(),
@@ -223,8 +257,99 @@ def protocol_json_schema() -> dict[str, Any]:
     }
 
 
+# ----------------------------------------------------------------------------- frontend/protocol.js
+FRONTEND_PROTOCOL = Path(__file__).resolve().parent.parent / "frontend" / "protocol.js"
+BEGIN_MARKER = "// BEGIN GENERATED PROTOCOL"
+END_MARKER = "// END GENERATED PROTOCOL"
+_GENERATED_BLOCK = re.compile(rf"^{re.escape(BEGIN_MARKER)}.*?^{re.escape(END_MARKER)}$", re.S | re.M)
+
+
+def _field_schemas(model: type[BaseModel], schema: dict[str, Any]) -> dict[str, Any]:
+    """A message's fields (not `type`) as in the JSON schema, with nested records named, not referenced."""
+    record_names = {cls.__name__: name for name, cls in RECORDS.items()}
+
+    def resolve(node: Any) -> Any:
+        if isinstance(node, dict):
+            if "$ref" in node:
+                return {"record": record_names[node["$ref"].rsplit("/", 1)[-1]]}
+            return {key: resolve(value) for key, value in node.items() if key != "title"}
+        if isinstance(node, list):
+            return [resolve(item) for item in node]
+        return node
+
+    definition = schema["$defs"][model.__name__]
+    return {name: resolve(field) for name, field in definition["properties"].items() if name != "type"}
+
+
+def frontend_description() -> dict[str, Any]:
+    """What frontend/protocol.js's `PROTOCOL` holds: the version, every message type's fields with
+    their JSON-schema bounds (limits included), nested records, error codes and done reasons."""
+    schema = protocol_json_schema()
+    defs = {**schema["client"]["$defs"], **schema["server"]["$defs"]}
+    merged = {"$defs": defs}
+    tag = lambda model: model.model_fields["type"].default  # noqa: E731
+    return {
+        "version": PROTOCOL_VERSION,
+        "client": {tag(model): _field_schemas(model, merged) for model in CLIENT_MESSAGES},
+        "server": {tag(model): _field_schemas(model, merged) for model in SERVER_MESSAGES},
+        "records": {name: _field_schemas(model, merged) for name, model in RECORDS.items()},
+        "error_codes": list(get_args(ErrorCode)),
+        "done_reasons": list(get_args(DoneReason)),
+    }
+
+
+def frontend_block() -> str:
+    """The generated block of frontend/protocol.js, markers included."""
+    body = json.dumps(frontend_description(), indent=2)
+    return (
+        f"{BEGIN_MARKER}: `python -m server.protocol --write` (make protocol) writes this block "
+        "from server/protocol.py; do not edit it by hand.\n"
+        f"export const PROTOCOL = {body};\n"
+        f"{END_MARKER}"
+    )
+
+
+def frontend_drift(path: Path = FRONTEND_PROTOCOL) -> str | None:
+    """None when `path`'s generated block is what `frontend_block()` writes, else what is wrong."""
+    if not path.is_file():
+        return f"{path} does not exist: frontend/protocol.js is where the page's copy of the protocol lives"
+    match = _GENERATED_BLOCK.search(path.read_text(encoding="utf-8"))
+    if match is None:
+        return f"{path} has no block between '{BEGIN_MARKER}' and '{END_MARKER}'"
+    if match.group(0) == frontend_block():
+        return None
+    import difflib
+
+    diff = difflib.unified_diff(
+        match.group(0).splitlines(), frontend_block().splitlines(), "frontend/protocol.js", "server/protocol.py", n=1
+    )
+    return f"{path} differs from server/protocol.py; run `make protocol`:\n" + "\n".join(list(diff)[:40])
+
+
+def write_frontend(path: Path = FRONTEND_PROTOCOL) -> bool:
+    """Rewrite `path`'s generated block (the rest of the file is kept); True if it changed."""
+    text = path.read_text(encoding="utf-8")
+    if _GENERATED_BLOCK.search(text) is None:
+        raise ValueError(f"{path} has no block between '{BEGIN_MARKER}' and '{END_MARKER}' to replace")
+    updated = _GENERATED_BLOCK.sub(lambda _: frontend_block(), text, count=1)
+    if updated != text:
+        path.write_text(updated, encoding="utf-8")
+    return updated != text
+
+
 def main(argv: list[str]) -> int:
-    """`python -m server.protocol [--schema]`: print the protocol description (or full schema)."""
+    """`python -m server.protocol [--schema | --write | --check]`: print the field lists (or the
+    full JSON schema), regenerate frontend/protocol.js's block, or fail (exit 1) if it drifted."""
+    if "--write" in argv:
+        changed = write_frontend()
+        sys.stdout.write(f"{FRONTEND_PROTOCOL}: {'regenerated' if changed else 'already up to date'}\n")
+        return 0
+    if "--check" in argv:
+        problem = frontend_drift()
+        if problem:
+            sys.stderr.write(problem + "\n")
+            return 1
+        return 0
     document = protocol_json_schema() if "--schema" in argv else describe_protocol()
     sys.stdout.write(json.dumps(document, indent=2) + "\n")
     return 0

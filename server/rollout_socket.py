@@ -16,11 +16,12 @@ from importlib import metadata
 import anyio
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from server.commands import validate_command
+from agent.command import Command
 from server.protocol import (
     ErrorCode,
     ErrorMessage,
     HelloMessage,
+    Limits,
     ProtocolError,
     StartMessage,
     StopMessage,
@@ -29,6 +30,7 @@ from server.protocol import (
 from server.registry import BrokenCheckpointError, CheckpointNotFoundError
 from server.rollouts import RolloutBusyError
 from server.services import Services
+from server.settings import Settings
 from server.streaming import MessageChannel
 
 logger = logging.getLogger(__name__)
@@ -39,6 +41,15 @@ def server_version() -> str:
         return metadata.version("pcn-explorer")
     except metadata.PackageNotFoundError:
         return "unknown"
+
+
+def server_limits(settings: Settings) -> Limits:
+    """The limits this server holds commands to (the `hello` message's and GET /api/limits')."""
+    return Limits(
+        max_horizon=settings.max_horizon,
+        max_rollout_steps=settings.max_rollout_steps,
+        max_episodes=settings.max_episodes,
+    )
 
 
 class RolloutSocket:
@@ -54,11 +65,7 @@ class RolloutSocket:
     async def serve(self) -> None:
         settings = self.services.settings
         await self._send(
-            HelloMessage(
-                server_version=server_version(),
-                max_horizon=settings.max_horizon,
-                max_rollout_steps=settings.max_rollout_steps,
-            ).model_dump_json()
+            HelloMessage(server_version=server_version(), limits=server_limits(settings)).model_dump_json()
         )
         try:
             while True:
@@ -90,7 +97,7 @@ class RolloutSocket:
         services = self.services
         try:
             checkpoint = await anyio.to_thread.run_sync(services.registry.load, start.checkpoint)
-            command = validate_command(
+            command = Command.for_checkpoint(
                 checkpoint, start.desired_return, start.desired_horizon, services.settings.max_horizon
             )
         except CheckpointNotFoundError as exc:

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from agent.checkpoint import Checkpoint
+from agent.command import Command
 from agent.rollout import rollout
-from server.commands import Command
 from server.protocol import StartMessage
 from server.streaming import FrameOptions, MessageChannel, stream_rollout
 

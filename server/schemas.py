@@ -11,9 +11,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from agent.config import PRESETS
-from server.jsonsafe import CommandValue, Horizon, JsonFloat
-
-MAX_SEED = 2**31 - 1
+from server.jsonsafe import MAX_OBJECTIVES, MAX_SEED, CommandValue, Horizon, JsonFloat
 
 
 class _Out(BaseModel):
@@ -110,7 +108,7 @@ class RunFronts(_Out):
 
 # ----------------------------------------------------------------------------- rollouts
 class RolloutRequest(_In):
-    desired_return: list[CommandValue] = Field(min_length=1, max_length=64)
+    desired_return: list[CommandValue] = Field(min_length=1, max_length=MAX_OBJECTIVES)
     desired_horizon: Horizon
     seed: int | None = Field(
         default=0,

@@ -15,17 +15,16 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Generator
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import orjson
 from PIL import Image
 
 from agent.checkpoint import Checkpoint
-from agent.rollout import StepRecord, rollout
-from server.commands import Command
+from agent.command import Command
+from agent.rollout import StepRecord, rollout_command
 from server.jsonsafe import finite_list, finite_or_none, finite_vectors
 from server.protocol import (
     MAX_STEP_DELAY,
@@ -253,7 +252,7 @@ def stream_rollout(
         done = DoneMessage(
             checkpoint=start.checkpoint,
             seed=start.seed,
-            desired_return=finite_list(command.desired_return),
+            desired_return=finite_list(start.desired_return),  # as asked, not its float32 copy
             desired_horizon=command.desired_horizon,
             achieved_return=finite_list(achieved),
             length=length,
@@ -285,17 +284,7 @@ def _stream_steps(
     pacer = _Pacer(start.fps)
     achieved, length = np.zeros(checkpoint.policy.reward_dim), 0
     # rollout() is a generator; closing it early (stop, disconnect) is what ends the episode.
-    steps = cast(
-        Generator[StepRecord, None, None],
-        rollout(
-            checkpoint.policy,
-            env,
-            command.desired_return,
-            command.desired_horizon,
-            seed=start.seed,
-            max_steps=max_steps,
-        ),
-    )
+    steps = rollout_command(checkpoint.policy, env, command, seed=start.seed, max_steps=max_steps)
     batch = StepBatch()
 
     def send_pending() -> bool:

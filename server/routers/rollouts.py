@@ -6,7 +6,7 @@ import anyio
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, WebSocket
 
-from server.commands import validate_command
+from agent.command import Command
 from server.deps import Authorized, RegistryDep, ServicesDep, SettingsDep, origin_allowed, token_matches
 from server.errors import error_responses
 from server.jsonsafe import finite_list
@@ -41,13 +41,15 @@ async def run_rollouts(
         )
     checkpoint = await anyio.to_thread.run_sync(registry.load, checkpoint_id)
     try:
-        command = validate_command(checkpoint, request.desired_return, request.desired_horizon, settings.max_horizon)
+        command = Command.for_checkpoint(
+            checkpoint, request.desired_return, request.desired_horizon, settings.max_horizon
+        )
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
     results = await services.runner.episodes(checkpoint, command, request.seed, request.episodes)
     return RolloutResult(
         checkpoint=checkpoint_id,
-        desired_return=finite_list(command.desired_return),
+        desired_return=finite_list(request.desired_return),  # as asked, not its float32 copy
         desired_horizon=command.desired_horizon,
         episodes=[
             EpisodeOut(seed=r.seed, achieved_return=finite_list(r.achieved_return), length=r.length) for r in results

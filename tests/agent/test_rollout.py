@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from agent.checkpoint import load_checkpoint
-from agent.rollout import episode_return, rollout
+from agent.command import Command
+from agent.rollout import episode_return, rollout, rollout_command
 
 
 def test_records_accumulate_rewards_and_count_the_command_down(ccdst_checkpoint: Path) -> None:
@@ -32,13 +34,52 @@ def test_records_accumulate_rewards_and_count_the_command_down(ccdst_checkpoint:
     assert length == len(records)
 
 
-def test_frames_when_asked_and_early_close(ccdst_checkpoint: Path) -> None:
+class StepCounter(gym.Wrapper):
+    """Counts the environment steps taken through it."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.steps = 0
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.steps += 1
+        return self.env.step(action)
+
+
+def test_frames_when_asked(ccdst_checkpoint: Path) -> None:
     checkpoint = load_checkpoint(ccdst_checkpoint)
     env = checkpoint.make_env(render_mode="rgb_array")
     generator = rollout(checkpoint.policy, env, np.array([-6.0, 6.0]), 6, seed=0, render=True)
     first = next(generator)
     assert first.frame is not None and first.frame.ndim == 3 and first.frame.dtype == np.uint8
+    assert first.frame.shape[2] == 3
+    generator.close()
+
+
+def test_closing_early_takes_no_further_step(ccdst_checkpoint: Path) -> None:
+    checkpoint = load_checkpoint(ccdst_checkpoint)
+    env = StepCounter(checkpoint.make_env())
+    full = list(rollout(checkpoint.policy, env, np.array([-6.0, 6.0]), 6, seed=0))
+    assert len(full) > 2 and env.steps == len(full)  # this command takes several steps
+    env.steps = 0
+    generator = rollout(checkpoint.policy, env, np.array([-6.0, 6.0]), 6, seed=0)
+    first, second = next(generator), next(generator)
     generator.close()  # a consumer that stops early just closes the generator
+    assert env.steps == 2 and (first.t, second.t) == (0, 1)
+    with pytest.raises(StopIteration):
+        next(generator)
+    assert env.steps == 2  # a closed rollout never steps the environment again
+    np.testing.assert_array_equal(second.accrued_return, full[1].accrued_return)
+
+
+def test_a_validated_command_is_converted_once(ccdst_checkpoint: Path) -> None:
+    checkpoint = load_checkpoint(ccdst_checkpoint)
+    command = Command.for_checkpoint(checkpoint, [-3.0, 5.0], 3)
+    assert command.desired_return.dtype == np.float32 and not command.desired_return.flags.writeable
+    env = checkpoint.make_env()
+    by_command = [r.accrued_return for r in rollout_command(checkpoint.policy, env, command, seed=0)]
+    by_values = [r.accrued_return for r in rollout(checkpoint.policy, env, np.array([-3.0, 5.0]), 3, seed=0)]
+    np.testing.assert_array_equal(by_command, by_values)
 
 
 @pytest.mark.parametrize(

@@ -14,11 +14,13 @@ from typing import Any
 import pytest
 from e2e_helpers import CCDST, result
 
-from server.protocol import DoneMessage, ErrorMessage, HelloMessage, Step, StepsMessage
+from server.protocol import DoneMessage, ErrorMessage, HelloMessage, Limits, Step, StepsMessage
 
 pytestmark = pytest.mark.e2e
 
-HELLO = HelloMessage(server_version="test", max_horizon=50, max_rollout_steps=500).model_dump_json()
+HELLO = HelloMessage(
+    server_version="test", limits=Limits(max_horizon=50, max_rollout_steps=500, max_episodes=100)
+).model_dump_json()
 
 
 def episode(start: dict[str, Any], achieved: list[float]) -> list[str]:

@@ -1,71 +1,91 @@
-"""The frontend's copy of the websocket protocol must match server/protocol.py.
+"""frontend/protocol.js is generated from server/protocol.py, and a drift, limits included, fails.
 
-Contract: frontend/protocol.js holds, between a line `// BEGIN PROTOCOL` and a line
-`// END PROTOCOL`, one object literal written as JSON (e.g. `export const PROTOCOL = {...};`)
-equal to `python -m server.protocol`: {"version": N, "client": {type: [fields]}, "server": {...},
-"records": {name: [fields]}} (records: objects nested in messages, such as each of `steps`).
-Field order does not matter; names, message types and the version do.
+The guard compares the file's generated block byte for byte with what `python -m server.protocol
+--write` would write; it fails (never skips) when the file or its markers are missing.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
-from typing import Any
 
-import pytest
-
-from server.protocol import describe_protocol
+from agent.command import MAX_COMMAND_VALUE
+from server.jsonsafe import MAX_SEED
+from server.protocol import (
+    BEGIN_MARKER,
+    END_MARKER,
+    FRONTEND_PROTOCOL,
+    MAX_FPS,
+    describe_protocol,
+    frontend_block,
+    frontend_description,
+    frontend_drift,
+    write_frontend,
+)
 from server.settings import REPO_ROOT
 
-PROTOCOL_JS = REPO_ROOT / "frontend" / "protocol.js"
-_BLOCK = re.compile(r"^[ \t]*// BEGIN PROTOCOL[ \t]*$(.*?)^[ \t]*// END PROTOCOL[ \t]*$", re.S | re.M)
+
+def generated_object(text: str) -> dict:
+    """The `PROTOCOL` object literal of a protocol.js text (JSON between the markers)."""
+    block = text[text.index(BEGIN_MARKER) : text.index(END_MARKER)]
+    return json.loads(block[block.index("{") : block.rindex("}") + 1])
 
 
-def mirrored_protocol(path: Path) -> dict[str, Any]:
-    """The JSON object between the markers of a protocol.js file."""
-    match = _BLOCK.search(path.read_text(encoding="utf-8"))
-    assert match, f"{path} has no block between '// BEGIN PROTOCOL' and '// END PROTOCOL'"
-    block = match.group(1)
-    start, end = block.find("{"), block.rfind("}")
-    assert 0 <= start < end, f"{path}: no object literal between the markers"
-    try:
-        return json.loads(block[start : end + 1])
-    except json.JSONDecodeError as exc:
-        raise AssertionError(
-            f"{path}: the protocol block is not JSON ({exc}); quote keys, no trailing commas"
-        ) from None
+def test_frontend_protocol_is_what_the_server_generates() -> None:
+    assert FRONTEND_PROTOCOL == REPO_ROOT / "frontend" / "protocol.js"
+    assert frontend_drift() is None, frontend_drift()
 
 
-SIDES = ("client", "server", "records")
+def test_a_changed_limit_is_drift(tmp_path: Path) -> None:
+    copy = tmp_path / "protocol.js"
+    shutil.copy(FRONTEND_PROTOCOL, copy)
+    text = copy.read_text()
+    assert '"maximum": 10000.0' in text  # the fps bound
+    copy.write_text(text.replace('"maximum": 10000.0', '"maximum": 20000.0', 1))
+    problem = frontend_drift(copy)
+    assert problem is not None and "20000.0" in problem and "make protocol" in problem
+    # regenerating restores the block and keeps the hand-written code around it
+    assert write_frontend(copy) is True
+    assert frontend_drift(copy) is None and copy.read_text() == text
+    assert write_frontend(copy) is False
 
 
-def normalised(description: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "version": description.get("version"),
-        **{side: {kind: sorted(fields) for kind, fields in description.get(side, {}).items()} for side in SIDES},
-    }
+def test_a_missing_file_or_block_fails_rather_than_skips(tmp_path: Path) -> None:
+    assert "does not exist" in (frontend_drift(tmp_path / "moved.js") or "")
+    unmarked = tmp_path / "protocol.js"
+    unmarked.write_text("export const PROTOCOL = {};\n")
+    assert "no block" in (frontend_drift(unmarked) or "")
 
 
-def test_extracts_a_block(tmp_path: Path) -> None:
-    sample = tmp_path / "protocol.js"
-    expected = describe_protocol()
-    sample.write_text(
-        f"// generated\n// BEGIN PROTOCOL\nexport const PROTOCOL = {json.dumps(expected)};\n"
-        "// END PROTOCOL\nexport function f() {}\n"
-    )
-    assert normalised(mirrored_protocol(sample)) == normalised(expected)
+def test_the_block_holds_every_field_and_its_bounds() -> None:
+    description = frontend_description()
+    names = describe_protocol()
+    for side in ("client", "server", "records"):
+        assert {kind: list(fields) for kind, fields in description[side].items()} == names[side]
+    start = description["client"]["start"]
+    assert start["desired_return"]["items"]["maximum"] == MAX_COMMAND_VALUE
+    assert start["desired_return"]["items"]["minimum"] == -MAX_COMMAND_VALUE
+    assert start["seed"]["anyOf"][0]["maximum"] == MAX_SEED
+    assert start["fps"]["anyOf"][0]["maximum"] == MAX_FPS
+    assert description["server"]["hello"]["limits"] == {"record": "limits"}
+    assert description["server"]["steps"]["steps"]["items"] == {"record": "step"}
+    assert "busy" in description["error_codes"]
+    assert description["done_reasons"] == ["terminated", "truncated", "stopped"]
+    assert generated_object(frontend_block()) == description
 
 
-def test_frontend_mirror_matches_server() -> None:
-    if not PROTOCOL_JS.is_file():
-        pytest.skip("frontend/protocol.js does not exist yet")
-    mirror, server = normalised(mirrored_protocol(PROTOCOL_JS)), normalised(describe_protocol())
-    assert mirror["version"] == server["version"], "protocol version differs: bump both sides together"
-    for side in SIDES:
-        assert set(mirror[side]) == set(server[side]), f"{side} message types differ"
-        for kind, fields in server[side].items():
-            assert mirror[side][kind] == fields, (
-                f"{side} message {kind!r}: frontend {mirror[side][kind]}, server {fields}"
-            )
+def test_every_error_code_has_words_in_the_page() -> None:
+    text = FRONTEND_PROTOCOL.read_text()
+    table = text[text.index("export const ERROR_TEXT") :]
+    table = table[: table.index("};")]
+    keys = set(re.findall(r"^\s+(\w+):", table, re.M))
+    assert set(frontend_description()["error_codes"]) <= keys
+
+
+def test_the_check_command_passes_on_the_repository() -> None:
+    ok = subprocess.run([sys.executable, "-m", "server.protocol", "--check"], capture_output=True, cwd=REPO_ROOT)
+    assert ok.returncode == 0, ok.stderr

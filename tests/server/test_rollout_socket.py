@@ -67,8 +67,21 @@ def test_hello_names_the_protocol_version(client: TestClient) -> None:
     with client.websocket_connect("/ws/rollout") as ws:
         hello = strict_json(ws.receive_text())
     assert hello["type"] == "hello" and hello["protocol_version"] == PROTOCOL_VERSION
-    assert hello["max_horizon"] == 2000
+    assert hello["limits"]["max_horizon"] == 2000 and hello["limits"]["max_rollout_steps"] == 5000
     assert_message_shapes([hello])
+
+
+def test_the_limits_come_from_the_servers_settings(make_client: AppFactory) -> None:
+    client = make_client(max_horizon=7, max_rollout_steps=40, max_episodes=3)
+    limits = strict_json(client.get("/api/limits").text)
+    with client.websocket_connect("/ws/rollout") as ws:
+        hello = strict_json(ws.receive_text())
+        assert hello["limits"] == limits
+        assert limits["max_horizon"] == 7 and limits["max_rollout_steps"] == 40 and limits["max_episodes"] == 3
+        assert limits["max_abs_return"] == 1e9 and limits["max_seed"] == 2**31 - 1
+        ws.send_text(start(desired_horizon=8))  # one past the horizon the hello announced
+        error = strict_json(ws.receive_text())
+    assert error["code"] == "invalid_command" and "maximum of 7" in error["message"]
 
 
 @pytest.mark.parametrize("name", [CCDST, LANDER])
@@ -225,20 +238,20 @@ def test_binary_frames_are_refused(client: TestClient) -> None:
 
 
 def test_a_failing_rollout_reports_and_frees_its_slot(client: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
-    real_rollout = server.streaming.rollout
+    real_rollout = server.streaming.rollout_command
 
     def failing_rollout(*args: Any, **kwargs: Any) -> Iterator[Any]:
         steps = real_rollout(*args, **kwargs)
         yield next(steps)
         raise RuntimeError("the environment exploded")
 
-    monkeypatch.setattr(server.streaming, "rollout", failing_rollout)
+    monkeypatch.setattr(server.streaming, "rollout_command", failing_rollout)
     with connect(client) as ws:
         ws.send_text(start())
         messages = receive_until(ws, "error")
         assert messages[-1]["code"] == "rollout_failed" and "exploded" in messages[-1]["message"]
         wait_for_free_slots(client)
-        monkeypatch.setattr(server.streaming, "rollout", real_rollout)
+        monkeypatch.setattr(server.streaming, "rollout_command", real_rollout)
         ws.send_text(start())
         assert receive_until(ws, "done")[-1]["type"] == "done"
 
