@@ -2,19 +2,27 @@
 
 A checkpoint is data: tensors in safetensors (never pickle), everything needed to rebuild the
 network and its environment in JSON, and the learned front. Saving writes a temporary folder and
-renames it into place, so a reader never sees half a checkpoint. Loading checks sizes, the format
-version, every field (pydantic), the weights' sha256 and every tensor's name and shape, and raises
-`CheckpointError` naming the file and the field.
+renames it into place, so a reader never sees half a checkpoint; replacing an existing checkpoint
+swaps the two folders in one atomic rename where the kernel offers it, and a save killed half-way
+is recovered or cleaned up by the next save or listing (`recover_interrupted_saves`). Loading checks
+sizes, the format version, every field (pydantic), that the environment id is registered and has no
+module part and that its keyword arguments are plain data (`agent.envs`), the weights' sha256, and
+every tensor's name, dtype and shape against the safetensors header before anything is allocated;
+it raises `CheckpointError` naming the file and the field. Nothing in a checkpoint chooses code.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import hashlib
 import json
 import math
 import os
+import re
+import secrets
 import shutil
-import tempfile
+import struct
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -29,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from agent.envs import require_registered_env_id, require_safe_env_kwargs
 from agent.model import ModelSpec, PCNModel, Policy
 
 FORMAT_VERSION = 1
@@ -39,6 +48,9 @@ MAX_JSON_BYTES = 8 * 1024 * 1024
 MAX_WEIGHTS_BYTES = 512 * 1024 * 1024
 MAX_DIM = 100_000
 MAX_HIDDEN = 8192
+#: Most parameters (weights and buffers) a checkpoint's declared model may have: 256 MB of float32.
+MAX_PARAMETERS = 64_000_000
+MAX_HEADER_BYTES = 1024 * 1024
 
 
 class CheckpointError(ValueError):
@@ -58,6 +70,11 @@ class _Strict(BaseModel):
 class EnvInfo(_Strict):
     id: str = Field(min_length=1, max_length=200)
     kwargs: dict[str, Any] = Field(default_factory=dict)
+
+    # The id and kwargs reach gymnasium.make: only registered ids without a module part, and kwargs
+    # that are plain numbers and lists, so a checkpoint cannot import or run anything.
+    _registered_id = field_validator("id")(require_registered_env_id)
+    _plain_kwargs = field_validator("kwargs")(require_safe_env_kwargs)
 
 
 class BoxInfo(_Strict):
@@ -149,13 +166,12 @@ class Checkpoint:
         return self.meta.env.id
 
     def make_env(self, render_mode: str | None = None) -> gym.Env:
-        """A fresh environment like the one the checkpoint was trained on."""
-        import agent.envs  # noqa: F401  (registers the thesis environments)
-
-        kwargs = dict(self.meta.env.kwargs)
+        """A fresh environment like the one the checkpoint was trained on (checked again here: a
+        CheckpointMeta may have been built without validation)."""
+        kwargs = require_safe_env_kwargs(self.meta.env.kwargs)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
-        return gym.make(self.meta.env.id, **kwargs)
+        return gym.make(require_registered_env_id(self.meta.env.id), **kwargs)
 
 
 def _finite_list(values: np.ndarray) -> list[float | None]:
@@ -216,9 +232,11 @@ def save_checkpoint(
     format version, model, versions, creation time and weights hash, which are filled in here."""
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    recover_interrupted_saves(target.parent, target.name)
+    staging = _sibling(target, "tmp")
+    staging.mkdir()
     try:
-        staging.chmod(0o755)  # mkdtemp's 0700 would hide the checkpoint from a server run by another user
+        staging.chmod(0o755)  # readable by a server run by another user
         weights = staging / WEIGHTS_FILE
         state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
         save_file(state, str(weights), metadata={"format": "pt", "pcn_format_version": str(FORMAT_VERSION)})
@@ -234,17 +252,125 @@ def save_checkpoint(
         front = FrontFile.model_validate({"format_version": FORMAT_VERSION, "points": front_points})
         (staging / META_FILE).write_text(json.dumps(full_meta, indent=2, allow_nan=False))
         (staging / FRONT_FILE).write_text(json.dumps(front.model_dump(), indent=1, allow_nan=False))
-        if target.exists():
-            retired = target.with_name(f".{target.name}.old-{int(time.time() * 1e6)}")
-            os.replace(target, retired)
-            os.replace(staging, target)
-            shutil.rmtree(retired, ignore_errors=True)
-        else:
-            os.replace(staging, target)
+        for name in (WEIGHTS_FILE, META_FILE, FRONT_FILE):
+            (staging / name).chmod(0o644)  # safetensors writes 0600; the folder is meant to be shared
+        _durable(staging)
+        _move_into_place(staging, target)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return target
+
+
+# A save in progress or cut short leaves hidden siblings of the target, named with the saving
+# process's id: `.<name>.tmp-<pid>-<hex>` (being written, or the old copy after a swap) and
+# `.<name>.old-<pid>-<hex>` (the old copy between the two renames where no swap is offered).
+_LEFTOVER = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<pid>\d{1,10})-[0-9a-f]{8}$")
+# What saves before these names left: `.<name>.old-<microseconds>` (mkdtemp folders are not
+# recognisable, so they are left alone).
+_LEGACY_OLD = re.compile(r"^\.(?P<name>.+)\.old-(?P<stamp>\d{16,})$")
+_LEGACY_GRACE_SECONDS = 600.0
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _sibling(target: Path, kind: str) -> Path:
+    return target.with_name(f".{target.name}.{kind}-{os.getpid()}-{secrets.token_hex(4)}")
+
+
+def _durable(folder: Path) -> None:
+    """fsync the folder's files and the folder, so a crash right after the rename cannot leave a
+    renamed folder whose files are empty."""
+    for child in folder.iterdir():
+        with child.open("rb") as handle:
+            os.fsync(handle.fileno())
+    descriptor = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
+def _exchange(first: Path, second: Path) -> bool:
+    """Swap two paths in one atomic rename (Linux renameat2 RENAME_EXCHANGE); False where the
+    C library, kernel or file system does not offer it."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    renameat2.restype = ctypes.c_int
+    if renameat2(_AT_FDCWD, os.fsencode(first), _AT_FDCWD, os.fsencode(second), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EPERM):
+        return False
+    raise OSError(code, os.strerror(code), str(second))
+
+
+def _move_into_place(staging: Path, target: Path) -> None:
+    """Put the finished `staging` folder at `target`, so a reader finds either the old or the new one."""
+    if not target.exists():
+        os.replace(staging, target)
+    elif _exchange(staging, target):
+        shutil.rmtree(staging, ignore_errors=True)  # now the old copy; a kill here leaves a .tmp- leftover
+    else:
+        # Two renames: a kill between them leaves no target and the old copy as `.old-<pid>-...`,
+        # which recover_interrupted_saves moves back.
+        retired = _sibling(target, "old")
+        os.replace(target, retired)
+        os.replace(staging, target)
+        shutil.rmtree(retired, ignore_errors=True)
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True  # another thread of this process may be saving
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    except OverflowError:
+        return False
+    return True
+
+
+def recover_interrupted_saves(folder: str | Path, name: str | None = None) -> list[str]:
+    """Clean up after saves into `folder` (of checkpoint `name`, or of every one) whose process is
+    gone: an old copy whose checkpoint is missing is moved back, every other leftover is deleted.
+    Returns what was done, one line per leftover. A live process's leftovers are not touched."""
+    folder = Path(folder)
+    done: list[str] = []
+    try:
+        entries = [entry for entry in os.scandir(folder) if entry.name.startswith(".")]
+    except OSError:
+        return done
+    for entry in entries:
+        match = _LEFTOVER.fullmatch(entry.name)
+        if match is not None:
+            if _process_alive(int(match["pid"])):
+                continue
+            kind = match["kind"]
+        else:
+            match = _LEGACY_OLD.fullmatch(entry.name)
+            if match is None or time.time() - int(match["stamp"]) / 1e6 < _LEGACY_GRACE_SECONDS:
+                continue
+            kind = "old"
+        if name is not None and match["name"] != name:
+            continue
+        target, leftover = folder / match["name"], Path(entry.path)
+        try:
+            if kind == "old" and not os.path.lexists(target) and (leftover / META_FILE).is_file():
+                os.replace(leftover, target)
+                done.append(f"restored {target.name} from {leftover.name}")
+            else:
+                shutil.rmtree(leftover)
+                done.append(f"removed {leftover.name}")
+        except OSError as exc:
+            done.append(f"could not clean up {leftover.name}: {exc}")
+    return done
 
 
 def _read_json(path: Path) -> Any:
@@ -344,6 +470,78 @@ def _bounds(meta: CheckpointMeta) -> tuple[np.ndarray | None, np.ndarray | None]
     return np.array(action.low, dtype=np.float32), np.array(action.high, dtype=np.float32)
 
 
+_SAFETENSORS_DTYPES = {
+    torch.float64: "F64",
+    torch.float32: "F32",
+    torch.float16: "F16",
+    torch.bfloat16: "BF16",
+    torch.int64: "I64",
+    torch.int32: "I32",
+    torch.int16: "I16",
+    torch.int8: "I8",
+    torch.uint8: "U8",
+    torch.bool: "BOOL",
+}
+
+
+def expected_tensors(
+    spec: ModelSpec, scaling_factor: np.ndarray, low: np.ndarray | None, high: np.ndarray | None
+) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """Name -> (safetensors dtype, shape) of every tensor the model of `spec` holds, found by
+    building it on torch's meta device (no memory for the tensors, whatever head the spec names)."""
+    with torch.device("meta"):
+        model = PCNModel(spec, scaling_factor, low, high)
+    return {
+        name: (_SAFETENSORS_DTYPES.get(tensor.dtype, str(tensor.dtype)), tuple(tensor.shape))
+        for name, tensor in model.state_dict().items()
+    }
+
+
+def _read_header(weights_path: Path) -> dict[str, Any]:
+    """The JSON header of a safetensors file (its first 8 bytes give its length), without the tensors."""
+    try:
+        with weights_path.open("rb") as handle:
+            prefix = handle.read(8)
+            if len(prefix) != 8:
+                raise CheckpointError(f"{weights_path}: not a safetensors file (shorter than its header)")
+            (length,) = struct.unpack("<Q", prefix)
+            if length > MAX_HEADER_BYTES:
+                raise CheckpointError(f"{weights_path}: safetensors header of {length} bytes is too large")
+            header = json.loads(handle.read(length))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        if isinstance(exc, CheckpointError):
+            raise
+        raise CheckpointError(f"{weights_path}: not a readable safetensors file ({type(exc).__name__})") from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{weights_path}: safetensors header is not an object")
+    header.pop("__metadata__", None)
+    return header
+
+
+def _check_header(weights_path: Path, meta_path: Path, expected: dict[str, tuple[str, tuple[int, ...]]]) -> None:
+    """Refuse a model too large to build, and weights whose header disagrees with checkpoint.json,
+    before any tensor is allocated."""
+    parameters = sum(math.prod(shape) for _, shape in expected.values())
+    if parameters > MAX_PARAMETERS:
+        raise CheckpointError(
+            f"{meta_path}: field 'model': declares {parameters:,} parameters; at most {MAX_PARAMETERS:,} are allowed"
+        )
+    header = _read_header(weights_path)
+    missing = sorted(set(expected) - set(header))
+    unexpected = sorted(set(header) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(f"{weights_path}: tensors missing {missing} or unexpected {unexpected}")
+    for name, (dtype, shape) in expected.items():
+        info = header[name]
+        declared = info.get("shape") if isinstance(info, dict) else None
+        if not isinstance(declared, list) or tuple(declared) != shape:
+            raise CheckpointError(
+                f"{weights_path}: tensor '{name}' has shape {declared}, checkpoint.json implies {shape}"
+            )
+        if info.get("dtype") != dtype:
+            raise CheckpointError(f"{weights_path}: tensor '{name}' has dtype {info.get('dtype')}, expected {dtype}")
+
+
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Load and validate a checkpoint folder; raises CheckpointError on anything wrong."""
     folder = Path(path)
@@ -363,31 +561,18 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(
             f"{weights_path}: sha256 does not match checkpoint.json field 'weights_sha256' (truncated or replaced file)"
         )
+    spec = ModelSpec(**meta.model.model_dump())
+    low, high = _bounds(meta)
+    scaling_factor = np.array(meta.scaling_factor, dtype=np.float32)
+    _check_header(weights_path, meta_path, expected_tensors(spec, scaling_factor, low, high))
     try:
         state = load_file(str(weights_path))  # safetensors: parses a header and raw tensors, runs no code
     except (SafetensorError, OSError, ValueError) as exc:
         raise CheckpointError(f"{weights_path}: not a readable safetensors file ({exc})") from None
-
-    spec = ModelSpec(**meta.model.model_dump())
-    low, high = _bounds(meta)
-    model = PCNModel(spec, np.array(meta.scaling_factor, dtype=np.float32), low, high)
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(state))
-    unexpected = sorted(set(state) - set(expected))
-    if missing or unexpected:
-        raise CheckpointError(f"{weights_path}: tensors missing {missing} or unexpected {unexpected}")
-    for name, tensor in expected.items():
-        if tuple(state[name].shape) != tuple(tensor.shape):
-            raise CheckpointError(
-                f"{weights_path}: tensor '{name}' has shape {tuple(state[name].shape)}, "
-                f"checkpoint.json implies {tuple(tensor.shape)}"
-            )
-        if state[name].dtype != tensor.dtype:
-            raise CheckpointError(
-                f"{weights_path}: tensor '{name}' has dtype {state[name].dtype}, expected {tensor.dtype}"
-            )
-        if not torch.isfinite(state[name]).all():
+    for name, tensor in state.items():
+        if not torch.isfinite(tensor).all():
             raise CheckpointError(f"{weights_path}: tensor '{name}' holds NaN or infinite values")
+    model = PCNModel(spec, scaling_factor, low, high)  # only now: its size is the file's, bounded above
     model.load_state_dict(state, strict=True)
     policy = Policy(model, np.array(meta.max_return, dtype=np.float32), low, high)
     return Checkpoint(path=folder, meta=meta, front=front, policy=policy)
