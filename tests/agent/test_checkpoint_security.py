@@ -140,7 +140,9 @@ def rehash(folder: Path) -> None:
 
 def _peak_rss_kb(code: str) -> tuple[int, str]:
     """Run `code` in a fresh interpreter and return its peak RSS (kB) and stderr."""
-    script = code + "\nimport resource, sys\nsys.stderr.write(f'RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}')\n"
+    script = (
+        code + "\nimport resource, sys\nsys.stderr.write(f'RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}')\n"
+    )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=REPO)
     rss = int(result.stderr.rsplit("RSS ", 1)[1])
     return rss, result.stderr
@@ -171,7 +173,9 @@ def test_declared_shapes_are_checked_before_allocating(copy: Path) -> None:
 def test_a_header_that_disagrees_is_refused_before_loading(copy: Path) -> None:
     """A model within the parameter bound, whose weights file declares other shapes."""
     edit_meta(copy, lambda m: m["model"].update(hidden_dim=m["model"]["hidden_dim"] * 2))
-    with pytest.raises(CheckpointError, match=r"model.safetensors: tensor '.*' has shape \[.*\], checkpoint.json implies"):
+    with pytest.raises(
+        CheckpointError, match=r"model.safetensors: tensor '.*' has shape \[.*\], checkpoint.json implies"
+    ):
         load_checkpoint(copy)
 
 
