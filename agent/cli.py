@@ -7,6 +7,7 @@ the `pcn.commands` entry-point group, which this module discovers at start-up.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -14,13 +15,14 @@ import shlex
 import signal
 import sys
 import time
+import typing
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agent.config import NOISE_STRATEGIES, PRESETS, PCNConfig, preset_config
+from agent.config import PRESETS, PCNConfig, field_docs, field_types, preset_config
 from agent.store import DEFAULT_STORE
 
 logger = logging.getLogger("pcn")
@@ -41,6 +43,77 @@ def _floats(text: str) -> list[float]:
 
 
 # --------------------------------------------------------------------------- train
+# Every PCNConfig field is a `pcn train` flag, built from the dataclass: its name with dashes, its
+# docstring as the help, its type as the parser (Literal fields are choices, booleans get a --no-
+# form, lists of floats are comma-separated). Adding a field to PCNConfig adds its flag.
+FLAG_NAMES: dict[str, tuple[str, ...]] = {
+    "total_timesteps": ("--steps", "--total-timesteps"),
+    "tanh_output": ("--tanh", "--tanh-output"),
+}
+"""Fields whose flag is not (only) their dashed name; the first name is the one help shows."""
+FIELDS_WITHOUT_FLAGS = ("env_id", "seed")
+"""Set by `--env` and `--seed`, which `pcn train` always has."""
+FLAG_GROUPS: dict[str, str] = {
+    "env_kwargs": "environment",
+    "learning_rate": "hyperparameters (named as in morl-baselines)",
+    "noise_strategy": "exploration (thesis appendix A)",
+    "eval_every": "evaluation",
+}
+"""The group a field's flag is listed in starts at the field named here and runs, in the order the
+fields are declared, to the next one."""
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
+def _flag_options(name: str, kind: Any, default: Any, doc: str) -> dict[str, Any]:
+    """argparse keyword arguments for one config field (never a default: unset flags keep the preset)."""
+    shown = default if default is not None else "none"
+    options: dict[str, Any] = {
+        "dest": name,
+        "default": argparse.SUPPRESS,
+        "help": f"{doc} [default: preset, else {shown}]".replace("%", "%%"),
+    }
+    args = typing.get_args(kind)
+    if typing.get_origin(kind) is typing.Literal:
+        return {**options, "choices": args, "type": type(args[0])}
+    if kind is bool or kind == (bool | None):
+        return {**options, "action": argparse.BooleanOptionalAction}
+    if kind in (int, float, str):
+        return {**options, "type": kind, "metavar": {int: "N", float: "X", str: "TEXT"}[kind]}
+    if kind in (list[float], list[float] | None):
+        return {**options, "type": _floats, "metavar": "X,Y,..."}
+    if kind in (dict[str, Any],):
+        return {**options, "type": _json_object, "metavar": "JSON"}
+    raise TypeError(f"PCNConfig.{name}: no command-line form for {kind}; add one to agent/cli.py:_flag_options")
+
+
+def add_config_flags(parser: argparse.ArgumentParser, config_class: type = PCNConfig) -> None:
+    """One flag per field of `config_class` (a PCNConfig or a subclass), grouped as FLAG_GROUPS says."""
+    docs, kinds = field_docs(config_class), field_types(config_class)
+    group: Any = parser
+    for f in dataclasses.fields(config_class):
+        if f.name in FLAG_GROUPS:
+            group = parser.add_argument_group(FLAG_GROUPS[f.name])
+        if f.name in FIELDS_WITHOUT_FLAGS:
+            continue
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        flags = FLAG_NAMES.get(f.name, ("--" + f.name.replace("_", "-"),))
+        group.add_argument(*flags, **_flag_options(f.name, kinds[f.name], default, docs.get(f.name, "")))
+
+
+def config_flag_values(args: argparse.Namespace, config_class: type = PCNConfig) -> dict[str, Any]:
+    """The config fields given on the command line (unset flags are absent)."""
+    return {f.name: getattr(args, f.name) for f in dataclasses.fields(config_class) if hasattr(args, f.name)}
+
+
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
@@ -48,80 +121,22 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         description="Train a PCN on an environment and write a checkpoint folder. Every run is also "
         "recorded in the run store, which `pcn serve` reads for live monitoring. Presets exist for "
         + ", ".join(sorted(PRESETS))
-        + "; any flag overrides its preset value.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        + "; any flag overrides its preset value (and a --config file's).",
     )
-    p.add_argument("--env", default="ccdst-v0", help="Gymnasium id of the environment")
-    p.add_argument("--steps", type=int, help="environment steps to train for (preset value if omitted)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random number")
+    p.add_argument("--env", default="ccdst-v0", help="Gymnasium id of the environment (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random number (default: %(default)s)")
     p.add_argument("--out", type=Path, required=True, help="checkpoint folder to write")
-    p.add_argument("--store", type=Path, default=DEFAULT_STORE, help="run store (SQLite) to record the run in")
+    p.add_argument(
+        "--store",
+        type=Path,
+        default=DEFAULT_STORE,
+        help="run store (SQLite) to record the run in (default: %(default)s)",
+    )
     p.add_argument("--no-store", action="store_true", help="do not record the run in a run store")
     p.add_argument("--run-id", help="id of the run in the store (default: a fresh one)")
     p.add_argument("--config", type=Path, help="JSON or YAML file of PCNConfig fields (flags override it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    h = p.add_argument_group("hyperparameters (named as in morl-baselines)")
-    h.add_argument("--learning-rate", type=float)
-    h.add_argument("--batch-size", type=int)
-    h.add_argument("--hidden-dim", type=int)
-    h.add_argument(
-        "--num-er-episodes",
-        type=int,
-        help="random warm-up episodes; also the top episodes commands are drawn from",
-    )
-    h.add_argument("--num-step-episodes", type=int, help="episodes per iteration (= parallel environments)")
-    h.add_argument("--num-model-updates", type=int, help="gradient steps per iteration")
-    h.add_argument("--max-buffer-size", type=int, help="episodes kept in the buffer")
-    h.add_argument("--gamma", type=float)
-    h.add_argument("--max-return", type=_floats, help="per-objective cap of desired returns, e.g. 0,6")
-    h.add_argument("--scaling-factor", type=_floats, help="per-objective command scaling, horizon last")
-    h.add_argument("--horizon-decrement", type=float)
-    h.add_argument("--sample-by", choices=("episode", "step"), help="draw updates per episode or per stored step")
-    h.add_argument(
-        "--front-fraction", type=float, help="share of each batch drawn from the non-dominated episodes (0: off)"
-    )
-    h.add_argument("--ema-decay", type=float, help="moving average of the weights that acts and is saved (0: off)")
-    h.add_argument(
-        "--tanh",
-        dest="tanh_output",
-        action=argparse.BooleanOptionalAction,
-        help="bound actions with tanh (default where the Box is finite); --no-tanh: unbounded linear head",
-    )
-    h.add_argument(
-        "--command-per-episode",
-        dest="command_per_episode",
-        action=argparse.BooleanOptionalAction,
-        help="each episode of an iteration gets its own command (default); --no-command-per-episode: one "
-        "command for the whole iteration, as the original PCN",
-    )
-    h.add_argument(
-        "--clip-targets",
-        dest="clip_targets",
-        action=argparse.BooleanOptionalAction,
-        help="regress on the executed (clipped) actions (default); --no-clip-targets: on the noisy actions "
-        "before clipping, as morl-baselines does",
-    )
-    e = p.add_argument_group("exploration (thesis appendix A)")
-    e.add_argument("--noise-strategy", choices=NOISE_STRATEGIES)
-    e.add_argument("--noise-start", type=float, help="noise ratio at step 0 (units of half the action range)")
-    e.add_argument("--exploration-cutoff", type=int, help="step where the linear decay reaches the floor (0: constant)")
-    e.add_argument("--min-exploration-ratio", type=float, help="floor of the decayed ratio")
-    e.add_argument("--noise-beta", type=float, help="spectral exponent of pink noise (1 pink, 2 red)")
-    e.add_argument("--random-episodes-noise", choices=("uniform", "pink"), help="warm-up actions")
-    v = p.add_argument_group("evaluation")
-    v.add_argument("--eval-every", type=int, help="steps between evaluations (0: at the end only)")
-    v.add_argument("--eval-max-points", type=int, help="most commands evaluated")
-    v.add_argument(
-        "--eval-command-samples",
-        type=int,
-        help="extra commands per evaluation, drawn as in training; new non-dominated results join the front",
-    )
-    v.add_argument(
-        "--keep-best",
-        action=argparse.BooleanOptionalAction,
-        help="return the best evaluation's policy and front, not the last (evaluation steps count)",
-    )
-    v.add_argument("--ref-point", type=_floats, help="hypervolume reference point")
+    add_config_flags(p)
     p.set_defaults(handler=run_train)
 
 
@@ -143,39 +158,7 @@ def _load_config_file(path: Path) -> dict[str, Any]:
 def config_from_args(args: argparse.Namespace) -> PCNConfig:
     overrides: dict[str, Any] = _load_config_file(args.config) if args.config else {}
     overrides.pop("env_id", None)
-    flags = {
-        "total_timesteps": args.steps,
-        "seed": args.seed,
-        "learning_rate": args.learning_rate,
-        "batch_size": args.batch_size,
-        "hidden_dim": args.hidden_dim,
-        "num_er_episodes": args.num_er_episodes,
-        "num_step_episodes": args.num_step_episodes,
-        "num_model_updates": args.num_model_updates,
-        "max_buffer_size": args.max_buffer_size,
-        "gamma": args.gamma,
-        "max_return": args.max_return,
-        "scaling_factor": args.scaling_factor,
-        "horizon_decrement": args.horizon_decrement,
-        "ema_decay": args.ema_decay,
-        "sample_by": args.sample_by,
-        "front_fraction": args.front_fraction,
-        "tanh_output": args.tanh_output,
-        "clip_targets": args.clip_targets,
-        "command_per_episode": args.command_per_episode,
-        "noise_strategy": args.noise_strategy,
-        "noise_start": args.noise_start,
-        "exploration_cutoff": args.exploration_cutoff,
-        "min_exploration_ratio": args.min_exploration_ratio,
-        "noise_beta": args.noise_beta,
-        "random_episodes_noise": args.random_episodes_noise,
-        "eval_every": args.eval_every,
-        "eval_max_points": args.eval_max_points,
-        "eval_command_samples": args.eval_command_samples,
-        "keep_best": args.keep_best,
-        "ref_point": args.ref_point,
-    }
-    overrides.update({k: v for k, v in flags.items() if v is not None})
+    overrides.update(config_flag_values(args), seed=args.seed)
     try:
         return preset_config(args.env, **overrides)
     except (TypeError, ValueError) as exc:

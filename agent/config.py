@@ -7,12 +7,19 @@ for the return and horizon ranges of each environment and documented next to the
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
+import textwrap
+import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args, get_origin
 
 NoiseStrategy = Literal["none", "mix", "uniform", "gaussian", "epsilon", "pink"]
-NOISE_STRATEGIES: tuple[str, ...] = ("none", "mix", "uniform", "gaussian", "epsilon", "pink")
+NOISE_STRATEGIES: tuple[str, ...] = get_args(NoiseStrategy)
+SampleBy = Literal["episode", "step"]
+WarmupNoise = Literal["uniform", "pink"]
 
 
 @dataclass
@@ -55,7 +62,7 @@ class PCNConfig:
     command_per_episode: bool = True
     """Each episode of an iteration gets its own command; False gives every episode of an iteration
     the same one, as the original PCN does."""
-    sample_by: str = "episode"
+    sample_by: SampleBy = "episode"
     """How updates draw (episode, timestep) pairs: "episode" picks an episode uniformly, then a
     timestep in it (the original PCN: a 1000-step episode counts as much as a 50-step one);
     "step" picks uniformly among all stored steps (a long episode weighs by its length)."""
@@ -83,7 +90,7 @@ class PCNConfig:
     weight_decay: float = 0.0
     """Adam weight decay."""
 
-    noise_strategy: str = "gaussian"
+    noise_strategy: NoiseStrategy = "gaussian"
     """Exploration noise: none, mix (convex mix with uniform), uniform (additive), gaussian (additive),
     epsilon (random action per dimension with probability = ratio) or pink (temporally correlated)."""
     noise_start: float = 0.1
@@ -94,7 +101,7 @@ class PCNConfig:
     """Floor of the decayed noise ratio."""
     noise_beta: float = 1.0
     """Spectral exponent of coloured noise (1 pink, 2 red, 0 white); used by the pink strategy."""
-    random_episodes_noise: str = "uniform"
+    random_episodes_noise: WarmupNoise = "uniform"
     """Actions of the warm-up episodes: uniform (independent uniform actions) or pink (coloured noise
     across the whole action range), which explores much further in sparse tasks."""
 
@@ -130,10 +137,10 @@ class PCNConfig:
         return cls(**data)
 
     def validate(self) -> None:
-        if self.noise_strategy not in NOISE_STRATEGIES:
-            raise ValueError(f"noise_strategy must be one of {NOISE_STRATEGIES}, got {self.noise_strategy!r}")
-        if self.random_episodes_noise not in ("uniform", "pink"):
-            raise ValueError("random_episodes_noise must be 'uniform' or 'pink'")
+        """Raise ValueError naming the first field whose value is out of range or not a choice."""
+        for name, choices in literal_choices(type(self)).items():
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         positive = ("batch_size", "hidden_dim", "num_er_episodes", "num_step_episodes", "max_buffer_size")
         for name in positive:
             if getattr(self, name) <= 0:
@@ -142,8 +149,6 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
-        if self.sample_by not in ("episode", "step"):
-            raise ValueError(f"sample_by must be 'episode' or 'step', got {self.sample_by!r}")
         if self.eval_command_samples < 0:
             raise ValueError(f"eval_command_samples must be >= 0, got {self.eval_command_samples}")
         if not 0.0 <= self.front_fraction <= 1.0:
@@ -152,6 +157,38 @@ class PCNConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:
             raise ValueError("learning_rate must be positive")
+
+
+# --------------------------------------------------------------------------- the fields, described
+def field_types(cls: type = PCNConfig) -> dict[str, Any]:
+    """Each dataclass field's resolved type annotation."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def literal_choices(cls: type = PCNConfig) -> dict[str, tuple[Any, ...]]:
+    """The allowed values of every field typed as a Literal (a choice field)."""
+    return {name: get_args(kind) for name, kind in field_types(cls).items() if get_origin(kind) is Literal}
+
+
+@functools.cache
+def field_docs(cls: type = PCNConfig) -> dict[str, str]:
+    """Each field's docstring (the string literal below it in the class body), whitespace collapsed;
+    a subclass's fields included. These are the `pcn train --help` texts."""
+    docs: dict[str, str] = {}
+    for klass in reversed([k for k in cls.__mro__ if dataclasses.is_dataclass(k)]):
+        body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0]
+        assert isinstance(body, ast.ClassDef)
+        for node, following in zip(body.body, body.body[1:], strict=False):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(following, ast.Expr)
+                and isinstance(following.value, ast.Constant)
+                and isinstance(following.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(following.value.value.split())
+    return docs
 
 
 # Presets. Values marked "grid" are from the thesis's appendix B for that environment.

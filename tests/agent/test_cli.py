@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from agent.cli import evaluate_checkpoint
+from agent.config import PCNConfig
 from agent.store import RunStore
 
 
@@ -114,3 +118,57 @@ def test_boolean_flags_follow_the_preset_unless_given() -> None:
     assert config("--env", "ccdst-v0", "--no-clip-targets").clip_targets is False
     assert config("--env", "ccdst-v0").command_per_episode is True
     assert config("--env", "ccdst-v0", "--no-command-per-episode").command_per_episode is False
+
+
+def test_every_config_field_has_a_flag_with_its_docstring_as_help() -> None:
+    import dataclasses
+
+    from agent.cli import FIELDS_WITHOUT_FLAGS, FLAG_NAMES, build_parser, config_from_args
+    from agent.config import PCNConfig, field_docs
+
+    train = build_parser()._subparsers._group_actions[0].choices["train"]  # type: ignore[union-attr]
+    by_dest = {action.dest: action for action in train._actions}
+    for f in dataclasses.fields(PCNConfig):
+        if f.name in FIELDS_WITHOUT_FLAGS:
+            continue
+        action = by_dest[f.name]
+        assert action.option_strings[0] == FLAG_NAMES.get(f.name, ("--" + f.name.replace("_", "-"),))[0]
+        assert field_docs()[f.name] and field_docs()[f.name] in (action.help or "").replace("%%", "%")
+    # the three the README promised and the parser had lost, now set from the command line
+    config = config_from_args(
+        build_parser().parse_args(
+            ["train", "--out", "x", "--crowding-threshold", "0.3", "--weight-decay", "1e-4", "--num-eval-weights", "7"]
+        )
+    )
+    assert (config.crowding_threshold, config.weight_decay, config.num_eval_weights) == (0.3, 1e-4, 7)
+    # choice fields take their choices from the Literal type, and say so on a bad value
+    proc = pcn("train", "--out", "x", "--no-store", "--sample-by", "sometimes")
+    assert proc.returncode == 2 and "invalid choice: 'sometimes'" in proc.stderr
+    # an unset flag leaves the preset's value (and a config file's) alone
+    assert config_from_args(build_parser().parse_args(["train", "--out", "x"])).learning_rate == 1e-2
+
+
+@dataclass
+class ExtendedConfig(PCNConfig):
+    """PCNConfig with fields a newcomer might add (module level: annotations resolve here)."""
+
+    dropout_rate: float = 0.0
+    """Share of units dropped in each update (a field a test adds)."""
+    head_shape: Literal["wide", "deep"] = "wide"
+    """Which head to grow (another one)."""
+    warm_restart: bool = False
+    """Restart the optimiser at each evaluation."""
+
+
+def test_a_new_config_field_gets_a_flag_with_no_other_edit() -> None:
+    from agent.cli import add_config_flags, config_flag_values
+
+    parser = argparse.ArgumentParser()
+    add_config_flags(parser, ExtendedConfig)
+    help_text = " ".join(parser.format_help().split())
+    assert "--dropout-rate X Share of units dropped in each update (a field a test adds)." in help_text
+    assert "--head-shape {wide,deep}" in help_text and "--warm-restart, --no-warm-restart" in help_text
+    args = parser.parse_args(["--dropout-rate", "0.25", "--head-shape", "deep", "--warm-restart"])
+    expected = {"dropout_rate": 0.25, "head_shape": "deep", "warm_restart": True}
+    assert config_flag_values(args, ExtendedConfig) == expected
+    assert config_flag_values(parser.parse_args([]), ExtendedConfig) == {}

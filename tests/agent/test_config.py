@@ -1,0 +1,64 @@
+"""PCNConfig.validate names what is wrong; every preset is valid; the field machinery reads the class."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from agent.config import NOISE_STRATEGIES, PRESETS, PCNConfig, field_docs, literal_choices, preset_config
+
+
+@pytest.mark.parametrize("env_id", sorted(PRESETS))
+def test_every_preset_is_a_valid_config(env_id: str) -> None:
+    config = preset_config(env_id)
+    assert config.env_id == env_id
+    for name, value in PRESETS[env_id].items():
+        assert getattr(config, name) == value
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"noise_strategy": "brown"}, "noise_strategy must be one of ('none', 'mix', "),
+        ({"random_episodes_noise": "gaussian"}, "random_episodes_noise must be one of ('uniform', 'pink')"),
+        ({"sample_by": "batch"}, "sample_by must be one of ('episode', 'step'), got 'batch'"),
+        ({"batch_size": 0}, "batch_size must be positive, got 0"),
+        ({"hidden_dim": -1}, "hidden_dim must be positive"),
+        ({"max_buffer_size": 0}, "max_buffer_size must be positive"),
+        ({"num_model_updates": -1}, "must be >= 0"),
+        ({"gamma": 1.5}, "gamma must be in [0, 1]"),
+        ({"eval_command_samples": -1}, "eval_command_samples must be >= 0, got -1"),
+        ({"front_fraction": 1.5}, "front_fraction must be in [0, 1], got 1.5"),
+        ({"ema_decay": 1.0}, "ema_decay must be in [0, 1), got 1.0"),
+        ({"learning_rate": 0.0}, "learning_rate must be positive"),
+    ],
+)
+def test_validate_rejects_with_the_field_named(changes: dict[str, Any], message: str) -> None:
+    config = PCNConfig(**changes)
+    with pytest.raises(ValueError) as error:
+        config.validate()
+    assert message in str(error.value)
+
+
+def test_the_defaults_and_the_edges_of_each_range_are_valid() -> None:
+    PCNConfig().validate()
+    PCNConfig(gamma=0.0, front_fraction=1.0, ema_decay=0.0, num_model_updates=0, eval_command_samples=0).validate()
+    for strategy in NOISE_STRATEGIES:
+        PCNConfig(noise_strategy=strategy).validate()
+
+
+def test_choice_fields_are_literals_and_every_field_is_documented() -> None:
+    choices = literal_choices()
+    assert choices["noise_strategy"] == NOISE_STRATEGIES == ("none", "mix", "uniform", "gaussian", "epsilon", "pink")
+    assert choices["sample_by"] == ("episode", "step") and choices["random_episodes_noise"] == ("uniform", "pink")
+    docs = field_docs()
+    assert set(docs) == set(PCNConfig.__dataclass_fields__)
+    assert docs["crowding_threshold"] == "Episodes whose crowding distance is at most this are penalised when pruning."
+
+
+def test_from_dict_refuses_unknown_fields_and_round_trips() -> None:
+    with pytest.raises(ValueError, match=r"unknown config fields: \['learning_rat'\]"):
+        PCNConfig.from_dict({"learning_rat": 0.1})
+    config = preset_config("ccdst-v0", seed=3)
+    assert PCNConfig.from_dict(config.to_dict()) == config
