@@ -2,7 +2,7 @@
 // front and baseline fronts, where the server has them), with their scores side by side.
 
 import { getJSON, paths } from "./api.js";
-import { COLORS, PALETTE, axis, baseLayout, draw } from "./plots.js";
+import { COLORS, axis, baseLayout, dominatedFlags, draw, frontCounts, seriesColor } from "./plots.js";
 import { $, banner, el, envName, fmt, fmtSteps, renderHeader } from "./ui.js";
 
 const SCORES = [
@@ -89,14 +89,19 @@ function sources() {
   for (const c of state.checkpoints.filter((c) => c.env_id === env)) {
     const front = state.fronts.get(c.id);
     if (!front) continue;
-    list.push({ key: `ckpt:${c.id}`, label: c.id, sub: fmtSteps(c.steps), names: front.objective_names, points: front.points.map((p) => p.achieved_return), summary: c, kind: "checkpoint" });
+    // The front's size is counted as Explore counts it (distinct outcomes no other point dominates).
+    const metrics = { ...(c.metrics ?? {}), cardinality: frontCounts(front.points).onFront };
+    list.push({ key: `ckpt:${c.id}`, label: c.id, sub: fmtSteps(c.steps), names: front.objective_names, points: front.points.map((p) => p.achieved_return), summary: c, metrics, href: `/?checkpoint=${encodeURIComponent(c.id)}`, kind: "checkpoint" });
   }
   for (const b of state.baselines.filter((b) => b.env_id === env)) {
-    list.push({ key: `base:${b.id}`, label: b.label ?? b.id, sub: b.source ?? "baseline", names: b.objective_names, points: b.points, kind: "baseline" });
+    const flags = dominatedFlags(b.points);
+    const points = b.points.map((p, i) => ({ achieved_return: p, dominated: flags[i] }));
+    const metrics = { ...(b.metrics ?? {}), cardinality: frontCounts(points).onFront };
+    list.push({ key: `base:${b.id}`, label: b.label ?? b.id, sub: b.algorithm ?? "baseline", title: b.source, names: b.objective_names, points: b.points, metrics, kind: "baseline" });
   }
   const known = list.map((s) => s.summary && state.fronts.get(s.summary.id)?.true_front).find(Boolean);
   if (known) list.push({ key: "known", label: "Best possible (known front)", sub: "from the task's geometry", names: list[0]?.names, points: known, kind: "known" });
-  list.forEach((s, k) => (s.color = s.kind === "known" ? COLORS.known : PALETTE[k % PALETTE.length]));
+  list.forEach((s, k) => (s.color = s.kind === "known" ? COLORS.known : seriesColor(k)));
   return list;
 }
 
@@ -113,7 +118,7 @@ function renderSources() {
         items.map((s) =>
           el(
             "label",
-            { class: "choice" },
+            { class: "choice", title: s.title ?? s.label },
             el("input", {
               type: "checkbox", checked: state.chosen.has(s.key), dataset: { key: s.key },
               onchange: (event) => {
@@ -150,7 +155,7 @@ function render() {
       ? "Higher is better on every axis. Drag to turn the view; hover a dot for its values."
       : "Each line is one point of a front, crossing every objective at its value; higher is better on every axis. Below, the same points two objectives at a time.";
   drawOverlay(shown, names);
-  renderScores(shown.filter((s) => s.kind === "checkpoint"));
+  renderScores(shown.filter((s) => s.kind !== "known"));
 }
 
 function drawOverlay(shown, names) {
@@ -210,27 +215,33 @@ function drawOverlay(shown, names) {
 
 function renderScores(shown) {
   const table = $("#scores");
-  const scores = SCORES.filter((s) => shown.some((c) => c.summary.metrics?.[s.key] !== undefined && c.summary.metrics?.[s.key] !== null));
+  const value = (c, key) => c.metrics?.[key];
+  const scores = SCORES.filter((s) => shown.some((c) => value(c, s.key) !== undefined && value(c, s.key) !== null));
   const best = Object.fromEntries(scores.map((s) => {
-    const values = shown.map((c) => c.summary.metrics?.[s.key]).filter((v) => v !== null && v !== undefined);
+    const values = shown.map((c) => value(c, s.key)).filter((v) => v !== null && v !== undefined);
     return [s.key, s.better === "high" ? Math.max(...values) : Math.min(...values)];
   }));
-  const head = el("thead", {}, el("tr", {}, el("th", {}, "Checkpoint"), el("th", { class: "num" }, "Training"), ...scores.map((s) => el("th", { class: "num", title: s.better === "high" ? "higher is better" : "lower is better" }, `${s.label} ${s.better === "high" ? "↑" : "↓"}`))));
+  const head = el("thead", {}, el("tr", {}, el("th", {}, "Front"), el("th", { class: "num" }, "Training"), ...scores.map((s) => el("th", { class: "num", title: s.better === "high" ? "higher is better" : "lower is better" }, `${s.label} ${s.better === "high" ? "↑" : "↓"}`))));
   const rows = shown.map((c) =>
     el(
       "tr",
-      {},
-      el("td", {}, el("span", { class: "swatch", style: `background:${c.color};display:inline-block;margin-right:0.5rem;vertical-align:middle` }), el("a", { href: `/?checkpoint=${encodeURIComponent(c.summary.id)}`, class: "mono" }, c.summary.id)),
-      el("td", { class: "num" }, fmtSteps(c.summary.steps)),
+      { dataset: { key: c.key } },
+      el(
+        "td",
+        {},
+        el("span", { class: "swatch", style: `background:${c.color};display:inline-block;margin-right:0.5rem;vertical-align:middle` }),
+        c.href ? el("a", { href: c.href, class: "mono" }, c.label) : el("span", {}, c.label),
+      ),
+      el("td", { class: "num" }, c.summary ? fmtSteps(c.summary.steps) : c.sub),
       ...scores.map((s) => {
-        const value = c.summary.metrics?.[s.key];
-        const isBest = shown.length > 1 && value !== null && value !== undefined && value === best[s.key];
-        const text = value === null || value === undefined ? "—" : s.percent ? `${Math.round(value * 100)}%` : fmt(value);
-        return el("td", { class: `num${isBest ? " best" : ""}` }, isBest ? `★ ${text}` : text);
+        const v = value(c, s.key);
+        const isBest = shown.length > 1 && v !== null && v !== undefined && v === best[s.key];
+        const text = v === null || v === undefined ? "—" : s.percent ? `${Math.round(v * 100)}%` : fmt(v);
+        return el("td", { class: `num${isBest ? " best" : ""}`, dataset: { score: s.key } }, isBest ? `★ ${text}` : text);
       }),
     ),
   );
-  table.replaceChildren(head, el("tbody", {}, rows.length ? rows : [el("tr", {}, el("td", { colspan: String(scores.length + 2), class: "empty" }, "Tick a checkpoint to see its scores."))]));
+  table.replaceChildren(head, el("tbody", {}, rows.length ? rows : [el("tr", {}, el("td", { colspan: String(scores.length + 2), class: "empty" }, "Tick a front to see its scores."))]));
 }
 
 main().catch((error) => banner.show("fatal", "error", `The page failed to start: ${error.message}`));

@@ -140,6 +140,9 @@ export class EpisodeView {
     const body = $("#scoreboard tbody");
     const step = index >= 0 ? this.steps[index] : null;
     const desired = this.desired;
+    // Still to get is what was asked minus what was collected, as the text under the table says:
+    // below zero when the episode got more (or took longer) than asked. The policy's own input is
+    // the same command clamped (at least 1 step left, at most its max_return), shown on hover.
     const rows = this.names.map((name, k) =>
       el(
         "tr",
@@ -147,7 +150,11 @@ export class EpisodeView {
         el("th", { scope: "row" }, name),
         el("td", {}, desired.length ? fmt(desired[k], 4) : "—"),
         el("td", {}, step ? fmt(step.accrued_return[k], 4) : desired.length ? "0" : "—"),
-        el("td", { class: "countdown" }, step ? fmt(step.desired_return[k], 4) : desired.length ? fmt(desired[k], 4) : "—"),
+        el(
+          "td",
+          { class: "countdown", title: step ? `the policy was steered by ${fmt(step.desired_return[k], 4)}` : null },
+          step ? fmt(desired[k] - step.accrued_return[k], 4) : desired.length ? fmt(desired[k], 4) : "—",
+        ),
       ),
     );
     const taken = step ? step.t + 1 : 0;
@@ -158,7 +165,11 @@ export class EpisodeView {
         el("th", { scope: "row" }, "steps"),
         el("td", {}, desired.length ? fmt(this.horizon) : "—"),
         el("td", {}, desired.length ? fmt(taken) : "—"),
-        el("td", { class: "countdown" }, step ? fmt(step.desired_horizon) : desired.length ? fmt(this.horizon) : "—"),
+        el(
+          "td",
+          { class: "countdown", title: step ? `the policy was steered by ${fmt(step.desired_horizon)} steps left` : null },
+          step ? fmt(this.horizon - taken) : desired.length ? fmt(this.horizon) : "—",
+        ),
       ),
     );
     body.replaceChildren(...rows);

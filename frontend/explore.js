@@ -2,7 +2,7 @@
 
 import { ApiError, getJSON, paths, setToken, token } from "./api.js";
 import { History } from "./history.js";
-import { COLORS, draw, front2D, front3D, parallel, projections, scatterMatrix } from "./plots.js";
+import { COLORS, draw, front2D, front3D, frontCounts, parallel, projections, scatterMatrix } from "./plots.js";
 import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { EpisodeView } from "./episode.js";
 import { $, banner, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader } from "./ui.js";
@@ -18,7 +18,12 @@ const state = {
   front: null, // {id, names, points, known}
   query: null, // the current or last command: {checkpoint, desired_return, desired_horizon, seed, achieved_return, length, reason}
   pending: null, // the command being started (kept for a busy retry)
-  superseded: 0, // rollouts replaced by a newer start whose "done" is still to come
+  // Rollouts on this socket, counted: every start ends in exactly one done or error, in order, so
+  // the messages arriving belong to rollout number `ended + 1`. Only rollout number `shown` is
+  // painted; 0 means none (a checkpoint switch or a new start discards what is still arriving).
+  sent: 0,
+  ended: 0,
+  shown: 0,
   busyRetries: 0,
   touched: false, // validate as the user types only after the first submit or edit
   maxHorizon: 2000,
@@ -95,13 +100,23 @@ async function selectCheckpoint(id) {
     banner.show("checkpoint", "error", `Could not load checkpoint “${id}”: ${error.message}`);
     return;
   }
-  banner.clear("checkpoint");
-  if (state.detail.status !== "ok") banner.show("checkpoint", "error", `Checkpoint “${id}” cannot be rolled out: ${state.detail.error}`);
+  // One message about the chosen checkpoint at a time; a broken one cannot be run at all.
+  for (const key of ["checkpoint", "rollout"]) banner.clear(key);
+  const usable = state.detail.status === "ok";
+  if (!usable) banner.show("checkpoint", "error", `Checkpoint “${id}” cannot be rolled out: ${state.detail.error}`);
+  $("#run-button").disabled = !usable;
   renderFacts();
   buildReturnFields();
   episode.configure({ names: state.front.names, envId: summary.env_id, action: state.detail.spaces?.action ?? null });
   $("#result").hidden = true;
   drawFront();
+}
+
+/** "11 on the front · 9 dominated": the one count of a front (distinct non-dominated outcomes). */
+export function frontCountText(points) {
+  const { onFront, dominated } = frontCounts(points);
+  const main = `${onFront} on the front`;
+  return dominated ? `${main} · ${dominated} dominated` : main;
 }
 
 function renderFacts() {
@@ -111,7 +126,7 @@ function renderFacts() {
     ["Task", envName(summary.env_id)],
     ["Objectives", front.names.join(", ")],
     ["Trained for", fmtSteps(summary.steps)],
-    ["Front", `${front.points.length} point${front.points.length === 1 ? "" : "s"}`],
+    ["Front", frontCountText(front.points)],
   ];
   if (metrics.hypervolume !== undefined) facts.push(["Hypervolume", fmt(metrics.hypervolume)]);
   if (metrics.hypervolume_ratio !== undefined && metrics.hypervolume_ratio !== null) facts.push(["Vs. best possible", `${Math.round(metrics.hypervolume_ratio * 100)}% of its hypervolume`]);
@@ -147,9 +162,8 @@ function drawFront() {
   host.dataset.frontPoints = String(front.points.length);
   $("#front-empty").hidden = front.points.length > 0;
   $("#front-count").hidden = false;
-  const distinct = new Set(front.points.map((p) => p.achieved_return.map((v) => fmt(v, 4)).join("|"))).size;
-  const count = `${front.points.length} point${front.points.length === 1 ? "" : "s"}`;
-  $("#front-count").textContent = distinct < front.points.length ? `${count} · ${distinct} distinct outcome${distinct === 1 ? "" : "s"}` : count;
+  $("#front-count").textContent = frontCountText(front.points);
+  $("#front-count").dataset.onFront = String(frontCounts(front.points).onFront);
   $("#front-hint").textContent = FRONT_HINTS[dims] ?? FRONT_HINTS.many;
   const uirevision = front.id;
   const shown = query && query.checkpoint === front.id ? query : null;
@@ -176,8 +190,7 @@ function renderFrontLegend(dims, withQuery) {
   const key = (colour, text) => el("span", { class: "legend-item" }, el("span", { class: "legend-line", style: `background:${colour}` }), text);
   legend.replaceChildren(
     key(COLORS.front, "what the policy learned (front)"),
-    withQuery ? key(COLORS.desired, "you asked for") : null,
-    withQuery ? key(COLORS.achieved, "the policy achieved") : null,
+    ...(withQuery ? [key(COLORS.desired, "you asked for"), key(COLORS.achieved, "the policy achieved")] : []),
   );
 }
 
@@ -210,11 +223,8 @@ function onFrontClick(event, node, dims) {
   const point = (event.points ?? []).find((p) => p.data?.meta === "front");
   if (point) {
     const index = point.customdata ?? point.pointIndex ?? point.pointNumber;
-    const target = state.front.points[Array.isArray(index) ? index[0] : index];
-    if (!target) return;
-    const command = { desired_return: target.desired_return, desired_horizon: Math.round(target.desired_horizon), seed: readSeedForClick() };
-    fillForm(command);
-    run(command);
+    const pointIndex = Array.isArray(index) ? index[0] : index;
+    runPoint(pointIndex);
     return;
   }
   // Empty space on a 2-D front: ask for the return under the pointer, with the horizon of the
@@ -225,6 +235,16 @@ function onFrontClick(event, node, dims) {
   if (!Number.isFinite(x) || !Number.isFinite(y)) return;
   const desired = [round(x, true), round(y, true)];
   const command = { desired_return: desired, desired_horizon: nearestHorizon(desired), seed: readSeedForClick() };
+  fillForm(command);
+  run(command);
+}
+
+/** Roll out front point `index`'s own command: the page then says whether the dot was reproduced. */
+export function runPoint(index) {
+  const target = state.front?.points[index];
+  if (!target) return;
+  const point = { index, achieved_return: target.achieved_return, length: target.length ?? null };
+  const command = { desired_return: target.desired_return, desired_horizon: Math.round(target.desired_horizon), seed: readSeedForClick(), point };
   fillForm(command);
   run(command);
 }
@@ -279,8 +299,11 @@ function buildReturnFields() {
     );
   });
   $("#return-fields").replaceChildren(legend, ...fields);
-  const first = points[Math.floor(points.length / 2)];
-  if (first) fillForm({ desired_return: first.desired_return, desired_horizon: Math.round(first.desired_horizon), seed: $("#seed").value || 0 });
+  // Pre-fill with an outcome on the front (a non-dominated one, from the middle), not with the
+  // command it was evaluated with: commands can lie far outside the front the hints describe.
+  const onFront = points.filter((p) => !p.dominated);
+  const first = (onFront.length ? onFront : points)[Math.floor((onFront.length || points.length) / 2)];
+  if (first) fillForm({ desired_return: first.achieved_return, desired_horizon: Math.max(1, Math.round(first.length ?? first.desired_horizon)), seed: $("#seed").value });
   state.touched = false;
   clearErrors();
 }
@@ -323,8 +346,8 @@ function readForm() {
   const horizonText = $("#horizon").value.trim();
   const horizon = Number(horizonText);
   if (horizonText === "") errors.horizon = "Enter how many steps the policy may take.";
-  else if (!/^\d+$/.test(horizonText) || !Number.isInteger(horizon)) errors.horizon = "A whole number of steps, like 10.";
-  else if (horizon < 1) errors.horizon = "At least 1 step.";
+  else if (Number.isFinite(horizon) && horizon < 1) errors.horizon = "At least 1 step: the policy needs one step to act.";
+  else if (!/^\d+$/.test(horizonText) || !Number.isInteger(horizon)) errors.horizon = `“${horizonText}” is not a whole number of steps; use one like 10.`;
   else if (horizon > state.maxHorizon) errors.horizon = `At most ${state.maxHorizon} steps on this server.`;
   const seedText = $("#seed").value.trim();
   let seed = null;
@@ -364,7 +387,7 @@ function validateLive() {
 
 function wireForm() {
   $("#checkpoint-select").addEventListener("change", async (event) => {
-    if (client.running) client.stop();
+    endRollout();
     await selectCheckpoint(event.target.value);
     updateUrl(null);
   });
@@ -437,7 +460,8 @@ async function run(command) {
     state.touched = true;
     const wanted = state.front.names.length;
     if (command.desired_return.length !== wanted) {
-      $("#form-error").textContent = `The link gives ${command.desired_return.length} desired-return values, but this checkpoint has ${wanted} objectives (${state.front.names.join(", ")}).`;
+      const given = command.desired_return.length;
+      $("#form-error").textContent = `The link gives ${given === 1 ? "one desired-return value" : `${given} desired-return values`}, but this checkpoint has ${wanted} objectives (${state.front.names.join(", ")}): it needs one value for each, separated by commas.`;
       return;
     }
     const checked = readForm();
@@ -455,11 +479,14 @@ async function run(command) {
   }
   $("#form-error").textContent = "";
   banner.clear("rollout");
-  if (client.running) state.superseded += 1;
+  state.shown = 0; // whatever the previous rollout still sends is not this episode's
+  // A random seed is drawn here, so the episode can be shown, linked and exported with it.
+  const seedDrawn = command.seed === null || command.seed === undefined;
+  if (seedDrawn) command = { ...command, seed: randomSeed() };
   const checkpoint = state.summary.id;
   const fps = paceFor(command.desired_horizon);
   state.pending = { ...command, checkpoint, fps };
-  state.query = { checkpoint, desired_return: command.desired_return.map(Number), desired_horizon: command.desired_horizon, seed: command.seed, achieved_return: null };
+  state.query = { checkpoint, desired_return: command.desired_return.map(Number), desired_horizon: command.desired_horizon, seed: command.seed, seedDrawn, point: command.point ?? null, achieved_return: null };
   updateUrl(command);
   episode.start({ desired: state.query.desired_return, horizon: command.desired_horizon, fps });
   setRunning(true, "Connecting…");
@@ -477,11 +504,19 @@ async function run(command) {
       frame_fps: 30,
       fps,
     });
+    state.sent += 1;
+    state.shown = state.sent;
     setRunning(true, "Running…");
   } catch (error) {
     setRunning(false);
     banner.show("rollout", "error", `Could not start the episode: ${error.message}`);
   }
+}
+
+function randomSeed() {
+  const values = new Uint32Array(1);
+  crypto.getRandomValues(values);
+  return values[0] % (MAX_SEED + 1);
 }
 
 function setRunning(running, text) {
@@ -496,6 +531,8 @@ function wireClient() {
       const seconds = Math.max(1, Math.round(delay / 1000));
       banner.show("socket", "warn", `Lost the connection to the server. Reconnecting in ${seconds} s…`, [{ label: "Retry now", onClick: () => client.retryNow() }]);
     } else if (socketState === "open") {
+      // A new socket: whatever the old one had open is gone with it.
+      state.sent = state.ended = state.shown = 0;
       if ($('#banner [data-key="socket"]')) banner.show("socket", "ok", "Reconnected to the server.");
       setTimeout(() => banner.clear("socket"), 2500);
     }
@@ -507,21 +544,18 @@ function wireClient() {
     }
   });
   client.on("step", (step) => {
-    if (state.superseded) return;
-    episode.step(step);
+    if (isShown()) episode.step(step);
   });
   client.on("frame", (frame) => {
-    if (state.superseded) return;
-    episode.frame(frame);
+    if (isShown()) episode.frame(frame);
   });
   client.on("done", (done) => {
-    if (state.superseded) {
-      state.superseded -= 1;
-      return;
-    }
-    finish(done);
+    if (endOfRollout()) finish(done);
   });
-  client.on("error", (error) => onServerError(error));
+  client.on("error", (error) => {
+    // protocol_mismatch is the page's own finding about a message, not the end of a rollout.
+    if (error.code === "protocol_mismatch" || endOfRollout()) onServerError(error);
+  });
   client.on("lost", () => {
     setRunning(false);
     episode.setStatus("error", "Connection lost");
@@ -529,6 +563,28 @@ function wireClient() {
       { label: "Run again", onClick: () => state.pending && run(state.pending) },
     ]);
   });
+}
+
+/** Whether the messages arriving now are the episode the page shows. */
+function isShown() {
+  return state.shown !== 0 && state.ended + 1 === state.shown;
+}
+
+/** A done or error arrived: it ends the oldest rollout still open. True if that is the shown one. */
+function endOfRollout() {
+  const shown = isShown();
+  if (state.ended < state.sent) state.ended += 1;
+  return shown || state.sent === 0;
+}
+
+/** Stop the running rollout on the server and forget it on the page (switching checkpoint). */
+function endRollout() {
+  // client.running turns false at any "done", also that of a rollout a newer start replaced, so
+  // the page's own count decides whether one is still open.
+  if (state.sent > state.ended || client.running) client.stop();
+  state.shown = 0;
+  state.pending = null;
+  setRunning(false);
 }
 
 function finish(done) {
@@ -549,6 +605,8 @@ function finish(done) {
     achieved_return: done.achieved_return,
     length: done.length,
     reason: done.reason,
+    seed_drawn: query.seedDrawn,
+    point_index: query.point?.index ?? null,
   });
   drawFront();
 }
@@ -559,52 +617,91 @@ const REASONS = {
   stopped: "you stopped it",
 };
 
-/** How far below the command still counts as on target: 1% of the objective's spread on the front. */
-function tolerance(k, desired) {
+/** How close still counts as the same: 1% of the objective's spread on the front. */
+function tolerance(k, value) {
   const values = state.front.points.map((p) => p.achieved_return[k]).filter(Number.isFinite);
   const spread = values.length ? Math.max(...values) - Math.min(...values) : 0;
-  return 0.01 * Math.max(spread, Math.abs(desired), 1e-6);
+  return 0.01 * Math.max(spread, Math.abs(value), 1e-6);
+}
+
+/**
+ * What the episode is judged against. A click on a dot asks "show me this outcome": the dot's own
+ * return, with the command it was evaluated with as a detail. A typed command (or a click on empty
+ * space) is judged against what was asked, capped where the policy caps it (its max_return).
+ */
+function reference(query, done) {
+  if (query.point) {
+    return { kind: "point", values: query.point.achieved_return, label: `Front point ${query.point.index + 1}`, length: query.point.length };
+  }
+  const caps = state.summary?.max_return ?? [];
+  const values = done.desired_return.map((v, k) => (Number.isFinite(caps[k]) ? Math.min(v, caps[k]) : v));
+  const capped = done.desired_return.map((v, k) => (values[k] < v ? k : -1)).filter((k) => k >= 0);
+  return { kind: "command", values, label: "Asked", length: done.desired_horizon, capped };
 }
 
 function renderResult(done) {
   const names = state.front.names;
-  const rows = names.map((name, k) => {
-    const gap = done.achieved_return[k] - done.desired_return[k];
-    const kind = Math.abs(gap) < tolerance(k, done.desired_return[k]) ? "even" : gap > 0 ? "over" : "under";
-    return el(
+  const ref = reference(state.query, done);
+  const gaps = names.map((_, k) => done.achieved_return[k] - ref.values[k]);
+  const even = names.map((_, k) => Math.abs(gaps[k]) < tolerance(k, ref.values[k]));
+  const rows = names.map((name, k) =>
+    el(
       "tr",
-      { class: `gap-${kind}` },
+      { class: `gap-${even[k] ? "even" : gaps[k] > 0 ? "over" : "under"}` },
       el("th", { scope: "row" }, name),
-      el("td", {}, fmt(done.desired_return[k], 4)),
+      el("td", { class: "reference-cell" }, fmt(ref.values[k], 4)),
       el("td", { class: "achieved-cell" }, fmt(done.achieved_return[k], 4)),
-      el("td", { class: "gap-cell" }, fmtSigned(gap)),
-    );
-  });
-  rows.push(
-    el("tr", { class: "steps-row" }, el("th", { scope: "row" }, "steps"), el("td", {}, fmt(done.desired_horizon)), el("td", { class: "achieved-cell" }, fmt(done.length)), el("td", { class: "gap-cell" }, fmtSigned(done.length - done.desired_horizon))),
+      el("td", { class: "gap-cell" }, fmtSigned(gaps[k])),
+    ),
   );
-  const distance = Math.hypot(...names.map((_, k) => done.achieved_return[k] - done.desired_return[k]));
-  const under = names.filter((_, k) => done.achieved_return[k] < done.desired_return[k] - tolerance(k, done.desired_return[k]));
-  const summary = done.reason === "stopped"
-    ? `Stopped after ${done.length} steps.`
-    : under.length === 0
-      ? `The policy got what it was asked for (to within 1%), in ${done.length} steps (${REASONS[done.reason]}).`
-      : `The policy fell short on ${under.join(" and ")}; it took ${done.length} steps (${REASONS[done.reason]}).`;
+  const refSteps = ref.length ?? done.desired_horizon;
+  rows.push(
+    el("tr", { class: "steps-row" }, el("th", { scope: "row" }, "steps"), el("td", { class: "reference-cell" }, fmt(refSteps)), el("td", { class: "achieved-cell" }, fmt(done.length)), el("td", { class: "gap-cell" }, fmtSigned(done.length - refSteps))),
+  );
+  const distance = Math.hypot(...gaps);
+  const steps = `${done.length} step${done.length === 1 ? "" : "s"}`;
+  const seedText = state.query.seedDrawn ? `seed ${done.seed}, drawn at random` : `seed ${done.seed}`;
+  let summary;
+  if (done.reason === "stopped") summary = `Stopped after ${steps}.`;
+  else if (ref.kind === "point") {
+    const off = names.filter((_, k) => !even[k]);
+    summary = off.length === 0
+      ? `Reproduced ${ref.label.toLowerCase()}: the episode reached the dot's return (to within 1%) in ${steps} (${REASONS[done.reason]}; ${seedText}).`
+      : `Did not reproduce ${ref.label.toLowerCase()}: off by ${off.map((name) => `${fmtSigned(gaps[names.indexOf(name)])} on ${name}`).join(" and ")} (${steps}, ${REASONS[done.reason]}; ${seedText}).`;
+  } else {
+    const under = names.filter((_, k) => !even[k] && gaps[k] < 0);
+    summary = under.length === 0
+      ? `The policy got what it was asked for (to within 1%), in ${steps} (${REASONS[done.reason]}; ${seedText}).`
+      : `The policy fell short on ${under.join(" and ")}; it took ${steps} (${REASONS[done.reason]}; ${seedText}).`;
+  }
+  const details = [];
+  if (ref.kind === "point") {
+    const pairs = names.map((name, k) => `${name} ${fmt(done.desired_return[k], 4)}`).join(", ");
+    details.push(el("p", { class: "result-command" }, `Command used (the one this dot was evaluated with): ${pairs} in ${fmt(done.desired_horizon)} steps.`));
+  }
+  if (ref.capped?.length) {
+    const typed = ref.capped.map((k) => `${names[k]} ${fmt(done.desired_return[k])} (the most it was trained to ask for is ${fmt(ref.values[k])})`).join(", ");
+    details.push(el("p", { class: "result-command" }, `Compared with the capped command: you typed ${typed}.`));
+  }
   const node = $("#result");
   node.replaceChildren(
-    el("h3", {}, "Asked for vs. achieved"),
+    el("h3", {}, ref.kind === "point" ? "The dot vs. this episode" : "Asked for vs. achieved"),
     el("p", { class: "result-summary" }, summary),
     el(
       "table",
       { class: "result-table" },
-      el("thead", {}, el("tr", {}, el("th", {}, ""), el("th", {}, "Asked"), el("th", {}, "Achieved"), el("th", {}, "Gap"))),
+      el("thead", {}, el("tr", {}, el("th", {}, ""), el("th", {}, ref.kind === "point" ? "Dot" : "Asked"), el("th", {}, "Achieved"), el("th", {}, ref.kind === "point" ? "Off by" : "Gap"))),
       el("tbody", {}, rows),
     ),
+    ...details,
     el("p", { class: "result-distance" }, `Overall gap, all objectives together (straight-line distance): ${fmt(distance)}`),
     el("p", { class: "result-distance" }, el("span", { class: "arrow-key", style: `color:${COLORS.achieved}` }, "➜ "), "On the front, the arrow runs from what you asked for to what the policy achieved."),
   );
   node.dataset.achieved = JSON.stringify(done.achieved_return);
   node.dataset.desired = JSON.stringify(done.desired_return);
+  node.dataset.reference = JSON.stringify(ref.values);
+  node.dataset.compared = ref.kind;
+  node.dataset.reproduced = String(even.every(Boolean));
   node.dataset.length = String(done.length);
   node.dataset.seed = done.seed === null ? "" : String(done.seed);
   node.hidden = false;

@@ -66,7 +66,7 @@ export class History {
         el("td", { class: "mono" }, entry.checkpoint),
         el("td", {}, pairs(entry.objective_names, entry.desired_return)),
         el("td", { class: "num" }, fmt(entry.desired_horizon)),
-        el("td", { class: "num" }, entry.seed === null ? "random" : String(entry.seed)),
+        el("td", { class: "num" }, entry.seed === null || entry.seed === undefined ? "—" : `${entry.seed}${entry.seed_drawn ? " (random)" : ""}`),
         el("td", {}, pairs(entry.objective_names, entry.achieved_return)),
         el("td", {}, gaps(entry)),
         el("td", { class: "num" }, `${entry.length}${entry.reason === "stopped" ? " (stopped)" : ""}`),

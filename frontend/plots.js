@@ -11,6 +11,7 @@ export const COLORS = {
   desired: "#d97706",
   achieved: "#e11d48",
   known: "#94a3b8",
+  dominated: "#8b93a7",
   history: "rgba(100, 116, 139, 0.55)",
   grid: "#e6e8ef",
   zero: "#c9cdd8",
@@ -21,6 +22,19 @@ export const COLORS = {
 
 /** Distinct colours for series (objectives, checkpoints, actions). */
 export const PALETTE = ["#4338ca", "#0d9488", "#db2777", "#d97706", "#2563eb", "#7c3aed", "#059669", "#dc2626"];
+
+/** Colour k of a series: the palette first, then hues spread by the golden angle at alternating
+ * lightness, so even a few dozen series keep telling apart. */
+export function seriesColor(k) {
+  if (k < PALETTE.length) return PALETTE[k];
+  const j = k - PALETTE.length;
+  return `hsl(${Math.round((j * 137.508 + 20) % 360)}, ${j % 2 ? 55 : 70}%, ${j % 3 === 0 ? 32 : j % 3 === 1 ? 45 : 38}%)`;
+}
+
+/** For each return vector, whether another one dominates it (at least as good everywhere, better somewhere). */
+export function dominatedFlags(rows) {
+  return rows.map((mine) => rows.some((other) => other !== mine && other.every((v, k) => v >= mine[k]) && other.some((v, k) => v > mine[k])));
+}
 
 export const FONT = 'Inter, "Segoe UI", system-ui, -apple-system, Roboto, "Helvetica Neue", Arial, sans-serif';
 
@@ -77,7 +91,39 @@ export function hoverText(names, point, title) {
 }
 
 function frontHover(front) {
-  return front.points.map((p, i) => hoverText(front.names, p, `Front point ${i + 1}`));
+  return front.points.map((p, i) =>
+    hoverText(front.names, p, p.dominated ? `Point ${i + 1} · dominated (another point did at least as well on every objective)` : `Front point ${i + 1}`),
+  );
+}
+
+/**
+ * How many outcomes are on the front: distinct returns no other point dominates. The one count every
+ * page shows; dominated evaluation results are drawn hollow and counted apart.
+ */
+export function frontCounts(points) {
+  const key = (p) => p.achieved_return.map((v) => fmt(v, 4)).join("|");
+  const onFront = new Set(points.filter((p) => !p.dominated).map(key)).size;
+  return { onFront, dominated: points.filter((p) => p.dominated).length, total: points.length };
+}
+
+/** Per-point marker styles of a front trace: filled on the front, hollow and grey when dominated. */
+function frontMarker(front, size, lineWidth) {
+  const dominated = front.points.map((p) => Boolean(p.dominated));
+  return {
+    color: dominated.map((d) => (d ? "rgba(255,255,255,0)" : COLORS.front)),
+    size,
+    symbol: dominated.map((d) => (d ? "circle-open" : "circle")),
+    line: { color: dominated.map((d) => (d ? COLORS.dominated : "#ffffff")), width: dominated.map((d) => (d ? 2 : lineWidth)) },
+  };
+}
+
+/** A legend entry (no data) saying what a hollow dot is, when the front has any. */
+function dominatedKey(front) {
+  if (!front.points.some((p) => p.dominated)) return [];
+  return [{
+    type: "scatter", mode: "markers", name: "Dominated by another point", x: [null], y: [null], hoverinfo: "skip", meta: "dominated-key",
+    marker: { color: "rgba(0,0,0,0)", size: 11, symbol: "circle-open", line: { color: COLORS.dominated, width: 2 } },
+  }];
 }
 
 function queryHover(names, query, which) {
@@ -111,8 +157,9 @@ export function front2D(front, { x = 0, y = 1, query = null, history = [], uirev
   data.push({
     type: "scatter", mode: "markers", name: "What the policy learned (front)", x: col(achieved, x), y: col(achieved, y),
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
-    marker: { color: COLORS.front, size: 12, line: { color: "#ffffff", width: 1.5 } }, meta: "front",
+    marker: frontMarker(front, 12, 1.5), meta: "front",
   });
+  data.push(...dominatedKey(front));
   const annotations = [];
   if (query) {
     data.push({
@@ -152,7 +199,7 @@ export function front3D(front, { query = null, uirevision, dims = [0, 1, 2] } = 
   const data = [{
     type: "scatter3d", mode: "markers", name: "What the policy learned (front)", x: col(achieved, a), y: col(achieved, b), z: col(achieved, c),
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
-    marker: { color: COLORS.front, size: 5, line: { color: "#ffffff", width: 0.5 } }, meta: "front",
+    marker: frontMarker(front, 5, 0.5), meta: "front",
   }];
   if (query) {
     const ends = query.achieved_return ? [query.desired_return, query.achieved_return] : [query.desired_return];
@@ -196,7 +243,7 @@ export function projections(front, { query = null, uirevision } = {}) {
 /** Parallel coordinates for four or more objectives: one line per front point, the query on top. */
 export function parallel(front, { query = null, uirevision, ranges = null } = {}) {
   const rows = front.points.map((p) => p.achieved_return);
-  const colour = rows.map(() => 0);
+  const colour = front.points.map((p) => (p.dominated ? 0.25 : 0));
   if (query) {
     rows.push(query.desired_return);
     colour.push(0.5);
@@ -208,7 +255,7 @@ export function parallel(front, { query = null, uirevision, ranges = null } = {}
   return {
     data: [{
       type: "parcoords", meta: "front",
-      line: { color: colour, cmin: 0, cmax: 1, colorscale: [[0, COLORS.front], [0.5, COLORS.desired], [1, COLORS.achieved]], showscale: false },
+      line: { color: colour, cmin: 0, cmax: 1, colorscale: [[0, COLORS.front], [0.25, COLORS.dominated], [0.5, COLORS.desired], [1, COLORS.achieved]], showscale: false },
       dimensions: front.names.map((name, k) => ({ label: name, values: col(rows, k), range: ranges?.[k] })),
       labelfont: { size: 13, color: COLORS.text }, tickfont: { size: 11, color: COLORS.muted }, rangefont: { size: 10, color: COLORS.muted },
       labelangle: 0, labelside: "top",
@@ -226,7 +273,7 @@ export function scatterMatrix(front, { query = null, uirevision } = {}) {
     type: "splom", name: "What the policy learned (front)", dimensions: dimensions(achieved), meta: "front",
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
     showupperhalf: false, diagonal: { visible: false },
-    marker: { color: COLORS.front, size: 9, line: { color: "#ffffff", width: 1 } },
+    marker: frontMarker(front, 9, 1),
   }];
   if (query) {
     data.push({

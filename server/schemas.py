@@ -78,6 +78,9 @@ class FrontPointOut(_Out):
     achieved_return: list[JsonFloat] = Field(description="mean over the evaluation rollouts")
     achieved_returns: list[list[JsonFloat]] = Field(description="one per evaluation rollout")
     length: JsonFloat
+    dominated: bool = Field(
+        default=False, description="another point of this front achieved at least as much everywhere and more somewhere"
+    )
 
 
 class CheckpointFront(_Out):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import suppress
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Path
@@ -10,7 +11,7 @@ from agent.checkpoint import CheckpointMeta
 from server.deps import RegistryDep
 from server.errors import error_responses
 from server.jsonsafe import finite_json, finite_list
-from server.registry import BrokenCheckpointError, CheckpointEntry
+from server.registry import BrokenCheckpointError, CheckpointEntry, CheckpointNotFoundError
 from server.schemas import CheckpointDetail, CheckpointSummary
 
 router = APIRouter(prefix="/api/checkpoints", tags=["checkpoints"])
@@ -45,8 +46,17 @@ def summarize(entry: CheckpointEntry) -> CheckpointSummary:
 
 @router.get("", summary="List checkpoints")
 def list_checkpoints(registry: RegistryDep) -> list[CheckpointSummary]:
-    """Every checkpoint folder, rescanned on each call; broken folders are listed with their error."""
-    return [summarize(entry) for entry in registry.entries()]
+    """Every checkpoint folder, rescanned on each call; broken folders are listed with their error.
+
+    Each listed checkpoint is loaded (the registry caches loaded ones and re-checks changed
+    folders), so weights that do not match checkpoint.json are listed as broken before a client
+    picks them, not only once it tries to roll one out."""
+    entries = registry.entries()
+    for entry in entries:
+        if entry.ok:
+            with suppress(BrokenCheckpointError, CheckpointNotFoundError):
+                registry.load(entry.id)
+    return [summarize(registry.entry(entry.id)) for entry in entries]
 
 
 @router.get("/{checkpoint_id}", summary="One checkpoint's metadata", responses=error_responses(404, 422))

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
+import numpy as np
 from fastapi import APIRouter, Query
 
 import agent.envs as envs
+from agent.buffer import non_dominated_mask
 from server.deps import RegistryDep, ServicesDep
 from server.errors import error_responses
 from server.jsonsafe import finite_json, finite_list
@@ -25,15 +27,21 @@ router = APIRouter(tags=["fronts"])
 )
 def checkpoint_front(checkpoint_id: CheckpointId, registry: RegistryDep) -> CheckpointFront:
     """Each front point's command and the returns its evaluation rollouts achieved, with the
-    environment's true front where it is known (CCDST) for comparison."""
+    environment's true front where it is known (CCDST) for comparison. Points another point
+    dominates are kept (they are evaluation results too) and marked `dominated`."""
     meta, front = registry.front(checkpoint_id)
     true_front = envs.known_front(meta.env.id)
+    achieved = np.array([point.achieved_return for point in front.points], dtype=np.float64)
+    on_front = non_dominated_mask(achieved) if len(front.points) else np.zeros(0, dtype=bool)
     return CheckpointFront(
         checkpoint=checkpoint_id,
         env_id=meta.env.id,
         objective_names=meta.spaces.objective_names,
         ref_point=finite_list(meta.ref_point),
-        points=[FrontPointOut(**point.model_dump()) for point in front.points],
+        points=[
+            FrontPointOut(**point.model_dump(), dominated=not bool(keep))
+            for point, keep in zip(front.points, on_front, strict=True)
+        ],
         true_front=None if true_front is None else true_front.tolist(),
     )
 

@@ -90,6 +90,8 @@ def server(trained: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory)
     settings = Settings(
         port=port, checkpoints_dir=checkpoints, store_path=store, run_logs_dir=tmp_path_factory.mktemp("run-logs")
     )
+    if os.environ.get("PCN_E2E_FRONTEND"):  # another copy of the pages, e.g. to show a test failing without a fix
+        settings = settings.model_copy(update={"frontend_dir": Path(os.environ["PCN_E2E_FRONTEND"])})
     config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning", lifespan="on")
     uvicorn_server = uvicorn.Server(config)
     thread = threading.Thread(target=uvicorn_server.run, name="e2e-server", daemon=True)

@@ -43,7 +43,7 @@ def test_front_shows_every_point_of_the_checkpoint(page: Any, server: Server) ->
     assert len(front["x"]) == len(api["points"])
     assert front["x"] == [p["achieved_return"][0] for p in api["points"]]
     assert front["y"] == [p["achieved_return"][1] for p in api["points"]]
-    assert page.locator("#front-count").inner_text().startswith(f"{len(api['points'])} point")
+    assert "on the front" in page.locator("#front-count").inner_text()
     # Plain-language names from the checkpoint: the axes and the form use them.
     assert page.locator("label[for=return-0]").inner_text() == api["objective_names"][0]
     assert page.locator("label[for=return-1]").inner_text() == api["objective_names"][1]
@@ -91,7 +91,7 @@ def test_an_invalid_command_shows_inline_errors_and_runs_nothing(page: Any) -> N
     page.click("#run-button")
     assert "not a number" in page.locator("#return-0-error").inner_text()
     assert page.locator("#return-0").get_attribute("aria-invalid") == "true"
-    assert page.locator("#horizon-error").inner_text() == "At least 1 step."
+    assert page.locator("#horizon-error").inner_text().startswith("At least 1 step")
     assert "whole number" in page.locator("#seed-error").inner_text()
     assert page.locator("#form-error").inner_text() != ""
     assert page.locator("#episode-status").get_attribute("data-state") == "idle"

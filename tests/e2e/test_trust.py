@@ -1,0 +1,286 @@
+"""Issue 18, the core loop a first-time user ran into: each test here failed before its fix.
+
+Expectations come from the checkpoint files and the server's own rollouts at test time, never from
+today's numbers, so they hold when the fixtures are retrained.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+import pytest
+from e2e_helpers import CCDST, LANDER, Server, click_point, point_position, result
+
+pytestmark = pytest.mark.e2e
+
+
+def open_explore(page: Any, query: str = f"?checkpoint={CCDST}") -> None:
+    page.goto(f"/{query}")
+    page.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+
+
+def number(text: str) -> float:
+    """A number as the page writes it (real minus sign, thousands commas)."""
+    return float(text.replace("−", "-").replace(",", "").replace("±", ""))
+
+
+def tolerance(points: list[dict[str, Any]], k: int, value: float) -> float:
+    """The page's "same outcome" tolerance: 1% of the objective's spread on the front."""
+    values = [p["achieved_return"][k] for p in points]
+    return 0.01 * max(max(values) - min(values), abs(value), 1e-6)
+
+
+def dominated(points: list[dict[str, Any]]) -> list[bool]:
+    """Which points another point dominates (at least as good everywhere, better somewhere)."""
+    returns = [p["achieved_return"] for p in points]
+    return [
+        any(
+            all(o >= v for o, v in zip(other, mine, strict=True))
+            and any(o > v for o, v in zip(other, mine, strict=True))
+            for other in returns
+        )
+        for mine in returns
+    ]
+
+
+def type_command(page: Any, desired: list[float], horizon: int, seed: str = "0") -> None:
+    for k, value in enumerate(desired):
+        page.fill(f"#return-{k}", str(value))
+    page.fill("#horizon", str(horizon))
+    page.fill("#seed", seed)
+
+
+# ----------------------------------------------------------------------------- 1. a dot is an outcome
+def test_a_clicked_dot_is_judged_against_the_dot_not_its_command(page: Any, server: Server) -> None:
+    api = server.get(f"/api/checkpoints/{CCDST}/front")
+    points = api["points"]
+    open_explore(page)
+    page.select_option("#speed", "max")
+    index = max(range(len(points)), key=lambda i: points[i]["desired_horizon"])
+    point = points[index]
+    click_point(page, point_position(page, "front-plot", index))
+    shown = result(page)
+    node = page.locator("#result")
+    assert node.get_attribute("data-compared") == "point"
+    assert json.loads(node.get_attribute("data-reference")) == pytest.approx(point["achieved_return"])
+    # Reproduced exactly when the server's own rollout of that command lands on the dot.
+    body = {"desired_return": point["desired_return"], "desired_horizon": round(point["desired_horizon"])}
+    again = server.post(f"/api/checkpoints/{CCDST}/rollouts", {**body, "seed": shown["seed"], "episodes": 1})
+    achieved = again["episodes"][0]["achieved_return"]
+    reproduced = all(
+        abs(a - d) < tolerance(points, k, d)
+        for k, (a, d) in enumerate(zip(achieved, point["achieved_return"], strict=True))
+    )
+    assert node.get_attribute("data-reproduced") == str(reproduced).lower()
+    summary = page.locator("#result .result-summary").inner_text()
+    assert summary.startswith("Reproduced front point" if reproduced else "Did not reproduce front point"), summary
+    assert "fell short" not in summary
+    # The command that was used is a detail, with its values.
+    command = page.locator("#result .result-command").inner_text()
+    assert "Command used" in command and f"in {round(point['desired_horizon'])} steps" in command
+
+    # A typed command is still judged against what was typed.
+    typed = [round(point["achieved_return"][0]), round(point["achieved_return"][1], 1)]
+    type_command(page, typed, round(point["desired_horizon"]))
+    page.click("#run-button")
+    page.wait_for_function("() => document.getElementById('result').dataset.compared === 'command'", timeout=60_000)
+    assert json.loads(node.get_attribute("data-reference")) == pytest.approx(typed)
+
+
+# ----------------------------------------------------------------------------- 2. the pre-filled form
+@pytest.mark.parametrize("checkpoint", [CCDST, LANDER])
+def test_the_prefilled_command_is_a_point_of_the_front(page: Any, server: Server, checkpoint: str) -> None:
+    api = server.get(f"/api/checkpoints/{checkpoint}/front")
+    open_explore(page, f"?checkpoint={checkpoint}")
+    filled = [float(page.locator(f"#return-{k}").input_value()) for k in range(len(api["objective_names"]))]
+    for k, value in enumerate(filled):
+        values = [p["achieved_return"][k] for p in api["points"]]
+        slack = 0.01 * max(max(values) - min(values), 1e-3) + 0.01  # the form rounds to a few digits
+        assert min(values) - slack <= value <= max(values) + slack, (k, value, min(values), max(values))
+    # It is one of the front's outcomes, not a command from far outside it.
+    assert any(
+        all(abs(v - p["achieved_return"][k]) <= 0.01 * max(1.0, abs(v)) for k, v in enumerate(filled))
+        for p in api["points"]
+    )
+
+
+# ----------------------------------------------------------------------------- 3. no leaks between episodes
+def test_switching_checkpoint_ends_the_running_episode_everywhere(page: Any, server: Server) -> None:
+    open_explore(page, f"?checkpoint={LANDER}")
+    page.select_option("#speed", "slow")  # 5 steps a second: still running when we switch
+    page.click("#run-button")
+    page.wait_for_function("() => /^Step [0-9]+/.test(document.getElementById('episode-status').textContent)")
+    # Run again while it runs: the server replaces the first rollout (its "done" arrives first).
+    page.click("#run-button")
+    page.wait_for_timeout(600)
+    assert server.get("/api/health")["rollouts"]["active"] == 1
+    page.select_option("#checkpoint-select", CCDST)
+    page.wait_for_function("() => document.getElementById('front-plots').dataset.checkpoint === 'ccdst-tiny'")
+    # The server ends the lander's rollout...
+    deadline = time.monotonic() + 5
+    while server.get("/api/health")["rollouts"]["active"] != 0:
+        assert time.monotonic() < deadline, "the lander's rollout still runs on the server"
+        time.sleep(0.1)
+    # ...and nothing of it reaches the page: no steps, no result, no history row.
+    page.wait_for_timeout(700)
+    assert page.locator("#episode-status").get_attribute("data-state") == "idle"
+    assert page.locator("#history-body tr").count() == 0
+    assert page.locator("#result").is_hidden()
+
+    # A CCDST episode afterwards shows only its own steps and frames.
+    page.select_option("#speed", "max")
+    page.click("#run-button")
+    shown = result(page)
+    length = shown["length"]
+    assert page.locator("#returns-plot").get_attribute("data-points") == str(length)
+    assert page.locator("#scrub-label").inner_text() == f"step {length} of {length}"
+    assert int(page.locator("#frame").get_attribute("data-t")) <= length - 1
+    assert page.locator("#history-body tr").count() == 1
+    assert page.locator("#history-body tr td.mono").inner_text() == CCDST
+
+
+def test_a_new_start_replaces_the_running_episode(page: Any, server: Server) -> None:
+    open_explore(page, f"?checkpoint={LANDER}")
+    page.select_option("#speed", "slow")
+    page.click("#run-button")
+    page.wait_for_function("() => /^Step [0-9]+/.test(document.getElementById('episode-status').textContent)")
+    page.select_option("#speed", "max")
+    page.fill("#horizon", "5")
+    page.click("#run-button")
+    shown = result(page)
+    # The first (stopped) episode left no trace: one history row, the charts hold the second only.
+    assert page.locator("#history-body tr").count() == 1
+    assert page.locator("#returns-plot").get_attribute("data-points") == str(shown["length"])
+    assert page.locator("#scrub-label").inner_text() == f"step {shown['length']} of {shown['length']}"
+
+
+# ----------------------------------------------------------------------------- 5. words and numbers
+def test_the_four_objective_legend_has_no_null(page: Any) -> None:
+    open_explore(page, f"?checkpoint={LANDER}")
+    legend = page.locator("#front-legend").inner_text()
+    assert "null" not in legend and "what the policy learned" in legend
+
+
+def test_the_command_left_counts_down_past_zero_as_its_text_says(page: Any) -> None:
+    open_explore(page)
+    page.select_option("#speed", "max")
+    # One step allowed and a modest treasure: CCDST needs more steps, or collects more, than asked.
+    type_command(page, [-1, 0.5], 1)
+    page.click("#run-button")
+    shown = result(page)
+    cells = page.locator("#scoreboard tbody tr").all()
+    steps_left = number(cells[-1].locator("td.countdown").inner_text())
+    assert steps_left == 1 - shown["length"]
+    for k, row in enumerate(cells[:-1]):
+        left = number(row.locator("td.countdown").inner_text())
+        assert left == pytest.approx(shown["desired_return"][k] - shown["achieved_return"][k], abs=1e-3)
+
+
+# ----------------------------------------------------------------------------- 6. the seed
+def test_a_random_seed_is_drawn_shown_linked_and_exported(page: Any, server: Server) -> None:
+    open_explore(page)
+    page.select_option("#speed", "max")
+    page.fill("#seed", "")
+    page.click("#run-button")
+    shown = result(page)
+    seed = shown["seed"]
+    assert isinstance(seed, int) and seed >= 0
+    assert f"seed {seed}" in page.locator("#result .result-summary").inner_text()
+    assert parse_qs(urlsplit(page.url).query)["seed"] == [str(seed)]
+    assert page.locator("#history-body tr td").nth(5).inner_text() == f"{seed} (random)"
+    with page.expect_download() as download:
+        page.click("#export-json")
+    exported = json.loads(Path(download.value.path()).read_text())
+    assert exported[-1]["seed"] == seed
+    # The drawn seed reproduces the episode.
+    body = {"desired_return": shown["desired_return"], "desired_horizon": int(page.locator("#horizon").input_value())}
+    again = server.post(f"/api/checkpoints/{CCDST}/rollouts", {**body, "seed": seed, "episodes": 1})
+    assert again["episodes"][0]["achieved_return"] == pytest.approx(shown["achieved_return"], abs=1e-9)
+    # A link with an empty seed draws one too, instead of running "random" unrecorded.
+    open_explore(page, f"?checkpoint={CCDST}&return=-3,4.8&horizon=3&seed=&speed=max")
+    assert result(page)["seed"] is not None
+
+
+# ----------------------------------------------------------------------------- 7. errors in words
+def test_form_errors_say_what_is_wrong(page: Any) -> None:
+    open_explore(page)
+    page.fill("#horizon", "-3")
+    page.click("#run-button")
+    assert page.locator("#horizon-error").inner_text().startswith("At least 1 step")
+    page.fill("#horizon", "2.5")
+    assert "not a whole number" in page.locator("#horizon-error").inner_text()
+    open_explore(page, f"?checkpoint={CCDST}&return=3&horizon=4&seed=0")
+    assert "gives one desired-return value, but" in page.locator("#form-error").inner_text()
+
+
+def test_an_above_maximum_command_is_judged_against_what_the_policy_aims_for(page: Any, server: Server) -> None:
+    summary = next(c for c in server.get("/api/checkpoints") if c["id"] == CCDST)
+    cap = summary["max_return"][1]
+    open_explore(page)
+    page.select_option("#speed", "max")
+    type_command(page, [-2, cap + 50], 3)
+    page.click("#run-button")
+    assert "the most this policy was trained to ask for" in page.locator("#return-1-error").inner_text()
+    result(page)
+    reference = json.loads(page.locator("#result").get_attribute("data-reference"))
+    assert reference == pytest.approx([-2, cap])
+    assert f"you typed {summary['objective_names'][1]}" in page.locator("#result").inner_text()
+
+
+def test_a_broken_checkpoint_is_marked_before_it_is_picked(page: Any, server: Server) -> None:
+    from conftest import copy_checkpoint
+
+    copy_checkpoint(server, CCDST, "ccdst-broken")
+    weights = server.checkpoints_dir / "ccdst-broken" / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-1] ^= 0xFF  # the weights no longer match checkpoint.json's sha256
+    weights.write_bytes(bytes(data))
+    try:
+        listed = {c["id"]: c for c in server.get("/api/checkpoints")}
+        assert listed["ccdst-broken"]["status"] == "broken"
+        assert "sha256" in (listed["ccdst-broken"]["error"] or "")
+        open_explore(page)
+        option = page.locator("#checkpoint-select option[value='ccdst-broken']")
+        assert option.is_disabled() and "cannot be loaded" in option.inner_text()
+        # A link straight to it shows one banner, and Run cannot be pressed.
+        page.goto("/?checkpoint=ccdst-broken")
+        page.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+        assert "ccdst-broken" in page.locator("#banner").inner_text()
+        assert page.locator("#banner .banner-item").count() == 1
+        # Compare does not offer it.
+        page.goto("/compare.html")
+        page.wait_for_selector("#sources input[type=checkbox]", state="attached")
+        assert page.locator("#sources input[data-key='ckpt:ccdst-broken']").count() == 0
+    finally:
+        import shutil
+
+        shutil.rmtree(server.checkpoints_dir / "ccdst-broken")
+
+
+# ----------------------------------------------------------------------------- 4. one front, dominance marked
+@pytest.mark.parametrize("checkpoint", [CCDST, LANDER])
+def test_dominated_points_are_marked_and_every_page_counts_the_front_alike(
+    page: Any, server: Server, checkpoint: str
+) -> None:
+    api = server.get(f"/api/checkpoints/{checkpoint}/front")
+    flags = dominated(api["points"])
+    assert [p["dominated"] for p in api["points"]] == flags
+    distinct = {
+        tuple(round(v, 4) for v in p["achieved_return"]) for p, d in zip(api["points"], flags, strict=True) if not d
+    }
+    open_explore(page, f"?checkpoint={checkpoint}")
+    assert page.locator("#front-count").get_attribute("data-on-front") == str(len(distinct))
+    assert page.locator("#front-count").inner_text().startswith(f"{len(distinct)} on the front")
+    plot = "front-plot" if len(api["objective_names"]) == 2 else "front-splom"
+    symbols = page.evaluate(
+        "(id) => document.getElementById(id)._fullData.find((t) => t.meta === 'front').marker.symbol", plot
+    )
+    assert [s == "circle-open" for s in symbols] == flags
+    page.goto(f"/compare.html?env={api['env_id']}&show={checkpoint}")
+    cell = page.locator(f"#scores tr[data-key='ckpt:{checkpoint}'] td[data-score='cardinality']")
+    cell.wait_for()
+    assert number(cell.inner_text().replace("★", "").strip()) == len(distinct)
