@@ -6,8 +6,12 @@ few `stat`s per folder), so a checkpoint written while the server runs, by a tra
 finishing for instance, shows up without a restart. What was read is cached against each folder's
 signature (mtimes and sizes of its files): metadata for listing, loaded policies for rollouts.
 
-A folder that is not a valid checkpoint (bad JSON, corrupt or replaced weights, a stray folder) is
-listed as broken with the loader's error and never takes the server down.
+A folder that is not a valid checkpoint (bad JSON, corrupt or replaced weights, an environment id
+that is not registered, a stray folder, a symlink loop) is listed as broken with the loader's error
+and never takes the server down or hides the other entries. Loading one checkpoint holds only that
+checkpoint's lock, so a slow or hostile one does not stall the others. A listing that sees the
+leftovers of a save cut short (hidden `.<name>.tmp-...`/`.old-...` folders) lets
+`agent.checkpoint.recover_interrupted_saves` restore or remove them.
 """
 
 from __future__ import annotations
@@ -30,14 +34,29 @@ from agent.checkpoint import (
     load_checkpoint,
     read_front,
     read_meta,
+    recover_interrupted_saves,
 )
 
 logger = logging.getLogger(__name__)
 
 ID_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
+_SAVE_LEFTOVER = re.compile(r"^\..+\.(tmp|old)-\d")
 _FILES = (META_FILE, FRONT_FILE, WEIGHTS_FILE)
 
 Signature = tuple[tuple[int, int], ...]
+
+
+def _unreadable(exc: OSError) -> str:
+    return f"cannot be read: {exc.strerror or type(exc).__name__}"  # the reason, never the server's path
+
+
+def _recovered(root: Path) -> bool:
+    """Let recover_interrupted_saves clean up after saves cut short; True if it moved or removed anything."""
+    changed = False
+    for line in recover_interrupted_saves(root):
+        logger.info("checkpoints folder %s: %s", root, line)
+        changed = changed or not line.startswith("could not")
+    return changed
 
 
 class CheckpointNotFoundError(LookupError):
@@ -72,7 +91,7 @@ class CheckpointRegistry:
         self.root = Path(root)
         self.max_loaded = max_loaded
         self._lock = threading.Lock()
-        self._load_lock = threading.Lock()
+        self._load_locks: dict[str, threading.Lock] = {}
         self._entries: dict[str, tuple[Signature, CheckpointEntry]] = {}
         self._loaded: OrderedDict[str, tuple[Signature, Checkpoint]] = OrderedDict()
         self._load_errors: dict[str, tuple[Signature, str]] = {}
@@ -80,32 +99,64 @@ class CheckpointRegistry:
     # ------------------------------------------------------------------ listing
     def entries(self) -> list[CheckpointEntry]:
         """Every checkpoint folder under root, sorted by id; broken ones carry their error."""
-        names = self._folder_names()
+        names, unreadable = self._folder_names()
         with self._lock:
             for gone in set(self._entries) - set(names):  # folders removed since the last scan
                 self._entries.pop(gone, None)
                 self._loaded.pop(gone, None)
                 self._load_errors.pop(gone, None)
-        return [self._entry(name) for name in names]
+        return [
+            CheckpointEntry(name, None, None, unreadable[name]) if name in unreadable else self._entry(name)
+            for name in names
+        ]
 
     def entry(self, checkpoint_id: str) -> CheckpointEntry:
-        """One folder's entry; raises CheckpointNotFoundError."""
-        self._folder(checkpoint_id)
+        """One folder's entry (broken if it cannot even be read); raises CheckpointNotFoundError."""
+        try:
+            self._folder(checkpoint_id)
+        except BrokenCheckpointError as exc:
+            return CheckpointEntry(checkpoint_id, None, None, str(exc))
         return self._entry(checkpoint_id)
 
-    def _folder_names(self) -> list[str]:
+    def _folder_names(self) -> tuple[list[str], dict[str, str]]:
+        """The folder names under root, and the entries that cannot even be stat'ed (a symlink
+        loop, a dangling link's target gone with a permission error) with why: each is one
+        broken entry, never the whole listing."""
+        names: list[str] = []
+        unreadable: dict[str, str] = {}
+        leftovers = False
         try:
             with os.scandir(self.root) as scan:
-                return sorted(e.name for e in scan if not e.name.startswith(".") and e.is_dir())
+                for entry in scan:
+                    if entry.name.startswith("."):
+                        leftovers = leftovers or _SAVE_LEFTOVER.match(entry.name) is not None
+                        continue
+                    try:
+                        is_dir = entry.is_dir()
+                    except OSError as exc:
+                        names.append(entry.name)
+                        unreadable[entry.name] = f"checkpoint {entry.name!r} {_unreadable(exc)}"
+                        continue
+                    if is_dir:
+                        names.append(entry.name)
         except OSError as exc:
             logger.warning("cannot list checkpoints in %s: %s", self.root, exc)
-            return []
+            return [], {}
+        if leftovers and _recovered(self.root):
+            return self._folder_names()  # a restored folder is listed at once
+        return sorted(names), unreadable
 
     def _folder(self, checkpoint_id: str) -> Path:
         """The folder of a valid id, never anything outside root."""
         if not ID_PATTERN.fullmatch(checkpoint_id):
             raise CheckpointNotFoundError(checkpoint_id)
         folder = self.root / checkpoint_id
+        try:
+            folder.stat()
+        except FileNotFoundError:
+            raise CheckpointNotFoundError(checkpoint_id) from None
+        except OSError as exc:  # a symlink loop: it exists, and is broken
+            raise BrokenCheckpointError(f"checkpoint {checkpoint_id!r} {_unreadable(exc)}") from None
         if not folder.is_dir():
             raise CheckpointNotFoundError(checkpoint_id)
         return folder
@@ -145,8 +196,11 @@ class CheckpointRegistry:
                 "folder name is not usable as a checkpoint id (letters, digits and . _ + - only, at most 128)",
             )
         try:
+            folder.stat()
             meta = read_meta(folder)
             front = read_front(folder, meta.spaces.reward_dim)
+        except OSError as exc:
+            return CheckpointEntry(name, None, None, f"checkpoint {name!r} {_unreadable(exc)}")
         except Exception as exc:  # a hostile folder must not break the listing
             return CheckpointEntry(name, None, None, self._message(exc))
         return CheckpointEntry(name, meta, len(front.points), None)
@@ -178,7 +232,9 @@ class CheckpointRegistry:
         if entry.error is not None:
             raise BrokenCheckpointError(f"checkpoint {checkpoint_id!r} cannot be loaded: {entry.error}")
         signature = self._signature(folder)
-        with self._load_lock:  # one load at a time: no two threads hash the same weights
+        with self._lock:
+            load_lock = self._load_locks.setdefault(checkpoint_id, threading.Lock())
+        with load_lock:  # one load of each checkpoint at a time: no two threads hash the same weights
             with self._lock:
                 cached = self._loaded.get(checkpoint_id)
                 if cached is not None and cached[0] == signature:
