@@ -1,36 +1,67 @@
 """Callbacks keep logging and saving out of the training loop (as in stable-baselines3).
 
-The run store is the default sink. Optional sinks such as TensorBoard would be imported lazily
-inside their callback and are off by default.
+The trainer calls each hook with values (steps, metrics, front points), never with itself, so a
+callback cannot come to depend on the trainer's internals. The run store is the default sink;
+`record_run_rows` is the one function that writes a run's rows under the names the dashboard reads,
+used by `StoreCallback` (`pcn train`) and the sweep driver alike. Optional sinks such as
+TensorBoard would be imported lazily inside their callback and are off by default.
 """
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 from agent.store import RunStore
 
 if TYPE_CHECKING:
-    from agent.pcn import PCNTrainer
+    from agent.config import PCNConfig
+
+TrainRow = tuple[int, dict[str, float]]
+"""(step, training metrics) of one iteration."""
+EvalRow = tuple[int, dict[str, float], list[dict[str, Any]]]
+"""(step, indicators, front points) of one evaluation."""
+KEPT_STEP = "eval/kept_step"
+"""The step of the evaluation a keep_best run returned, logged at the run's last step."""
 
 
 class Callback:
     """Hooks the trainer calls; override what you need."""
 
-    def on_train_start(self, trainer: PCNTrainer) -> None:
-        """Before the warm-up episodes."""
+    def on_train_start(self, config: PCNConfig) -> None:
+        """Before the warm-up episodes, with the run's configuration."""
 
-    def on_iteration(self, trainer: PCNTrainer, step: int, metrics: dict[str, float]) -> None:
-        """After each training iteration (updates, then collection)."""
+    def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
+        """After each training iteration (updates, then collection), at environment step `step`."""
 
-    def on_evaluation(
-        self, trainer: PCNTrainer, step: int, metrics: dict[str, float], points: list[dict[str, Any]]
-    ) -> None:
-        """After each evaluation of the learned front."""
+    def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
+        """After each evaluation of the learned front: its indicators and its points."""
 
-    def on_train_end(self, trainer: PCNTrainer, status: str) -> None:
-        """Once, with status finished, stopped or failed."""
+    def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
+        """Once, with status finished, stopped or failed; `kept_step` is the step of the evaluation
+        a keep_best run returned (None when the run returns its last evaluation)."""
+
+
+def record_run_rows(
+    store: RunStore,
+    run_id: str,
+    train: Iterable[TrainRow] = (),
+    evaluations: Iterable[EvalRow] = (),
+    kept: tuple[int, int] | None = None,
+) -> None:
+    """Write rows of a run into the store under `pcn train`'s metric names: `train/<name>` per
+    iteration (one transaction for all of them), `eval/<name>` and the front per evaluation, and
+    `eval/kept_step` at step `kept[0]` with value `kept[1]`."""
+    rows = [(step, {f"train/{k}": v for k, v in metrics.items()}) for step, metrics in train]
+    if rows:
+        store.log_metrics_many(run_id, rows)
+    for step, metrics, points in evaluations:
+        store.log_metrics(run_id, step, {f"eval/{k}": v for k, v in metrics.items()})
+        store.log_front(run_id, step, points)
+    if kept is not None:
+        store.log_metrics(run_id, kept[0], {KEPT_STEP: float(kept[1])})
 
 
 class StoreCallback(Callback):
@@ -40,28 +71,24 @@ class StoreCallback(Callback):
         self.store = store
         self.run_id = run_id
         self.flush_seconds = flush_seconds
-        self._pending: list[tuple[int, dict[str, float]]] = []
-        self._last_flush = 0.0
+        self._pending: list[TrainRow] = []
+        self._last_flush = -math.inf  # the first row goes out at once (monotonic time may start near 0)
 
     def _flush(self) -> None:
-        if self._pending:
-            self.store.log_metrics_many(self.run_id, self._pending)
-        self._pending.clear()
+        record_run_rows(self.store, self.run_id, train=self._pending)
+        self._pending = []
         self._last_flush = time.monotonic()
 
-    def on_iteration(self, trainer: PCNTrainer, step: int, metrics: dict[str, float]) -> None:
-        self._pending.append((step, {f"train/{k}": v for k, v in metrics.items()}))
+    def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
+        self._pending.append((step, dict(metrics)))
         if time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush()
 
-    def on_evaluation(
-        self, trainer: PCNTrainer, step: int, metrics: dict[str, float], points: list[dict[str, Any]]
-    ) -> None:
+    def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
         self._flush()
-        self.store.log_metrics(self.run_id, step, {f"eval/{k}": v for k, v in metrics.items()})
-        self.store.log_front(self.run_id, step, points)
+        record_run_rows(self.store, self.run_id, evaluations=[(step, metrics, points)])
 
-    def on_train_end(self, trainer: PCNTrainer, status: str) -> None:
+    def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         self._flush()
-        if trainer.restored is not None:  # keep_best: say which evaluation the run returned
-            self.store.log_metrics(self.run_id, trainer.global_step, {"eval/kept_step": float(trainer.restored.step)})
+        if kept_step is not None:  # keep_best: say which evaluation the run returned
+            record_run_rows(self.store, self.run_id, kept=(step, kept_step))

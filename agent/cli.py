@@ -175,18 +175,18 @@ class ProgressCallback:
         self.hv = math.nan
         self.last = 0
 
-    def on_train_start(self, trainer: Any) -> None:
+    def on_train_start(self, config: PCNConfig) -> None:
         pass
 
-    def on_iteration(self, trainer: Any, step: int, metrics: dict[str, float]) -> None:
+    def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
         self.bar.update(min(step, self.bar.total) - self.last)
         self.last = min(step, self.bar.total)
         self.bar.set_postfix(hv=f"{self.hv:.4g}", loss=f"{metrics['loss']:.3g}", refresh=False)
 
-    def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list) -> None:
+    def on_evaluation(self, step: int, metrics: dict[str, float], points: list) -> None:
         self.hv = metrics.get("hypervolume", math.nan)
 
-    def on_train_end(self, trainer: Any, status: str) -> None:
+    def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         self.bar.close()
 
 

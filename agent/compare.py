@@ -182,7 +182,7 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
     curve: list[dict[str, float]] = []
 
     class CurveCallback(Callback):
-        def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list) -> None:
+        def on_evaluation(self, step: int, metrics: dict[str, float], points: list) -> None:
             curve.append({"step": float(step), **{k: metrics[k] for k in CURVE_METRICS if k in metrics}})
 
     trainer = PCNTrainer(config, [CurveCallback()])

@@ -386,7 +386,7 @@ class PCNTrainer:
         config = self.config
         status = "failed"
         for callback in self.callbacks:
-            callback.on_train_start(self)
+            callback.on_train_start(self.config)
         self.start_time = time.perf_counter()
         try:
             for start in range(0, config.num_er_episodes, self.num_envs):
@@ -401,7 +401,7 @@ class PCNTrainer:
                 elapsed = time.perf_counter() - iteration_start
                 metrics = self._iteration_metrics(losses, commands, returns, steps_before, elapsed)
                 for callback in self.callbacks:
-                    callback.on_iteration(self, self.global_step, metrics)
+                    callback.on_iteration(self.global_step, metrics)
                 if self.global_step >= next_eval:
                     self._evaluate_and_report()
                     next_eval += config.eval_every
@@ -413,7 +413,7 @@ class PCNTrainer:
         finally:
             wall = time.perf_counter() - self.start_time
             for callback in self.callbacks:
-                callback.on_train_end(self, status)
+                callback.on_train_end(self.global_step, status, None if self.restored is None else self.restored.step)
         return TrainResult(self.global_step, wall, status, self.last_eval, self.last_points)
 
     def _evaluate_and_report(self) -> None:
@@ -421,7 +421,7 @@ class PCNTrainer:
         self.last_eval_step = self.global_step  # after evaluate, which may count its steps (keep_best)
         logger.info("step %d: %s", self.global_step, {k: round(v, 3) for k, v in metrics.items()})
         for callback in self.callbacks:
-            callback.on_evaluation(self, self.global_step, metrics, points)
+            callback.on_evaluation(self.global_step, metrics, points)
 
     def _iteration_metrics(
         self,

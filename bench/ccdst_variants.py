@@ -54,7 +54,7 @@ class Evaluations(Callback):
     def __init__(self) -> None:
         self.ratios: list[float] = []
 
-    def on_evaluation(self, trainer: Any, step: int, metrics: dict[str, float], points: list[Any]) -> None:
+    def on_evaluation(self, step: int, metrics: dict[str, float], points: list[Any]) -> None:
         self.ratios.append(metrics["hypervolume_ratio"])
 
 

@@ -202,7 +202,7 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     evaluations: list[tuple[float, list[dict]]] = []
 
     class Record(Callback):
-        def on_evaluation(self, trainer: PCNTrainer, step: int, metrics: dict, points: list) -> None:
+        def on_evaluation(self, step: int, metrics: dict, points: list) -> None:
             evaluations.append((metrics["hypervolume"], points))
 
     from agent.callbacks import StoreCallback

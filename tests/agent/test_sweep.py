@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from agent.checkpoint import load_checkpoint
-from agent.cli import CLIError, main
+from agent.cli import main
 from agent.store import RunStore
-from agent.sweep import BUNDLED_SWEEPS, load_sweep, resolve_sweep_path
+from agent.sweep import BUNDLED_SWEEPS, SweepError, load_sweep, resolve_sweep_path
 
 TINY = BUNDLED_SWEEPS / "tiny-ccdst.yaml"
 
@@ -81,7 +81,7 @@ fixed:
     ],
 )
 def test_mistakes_in_a_sweep_file_are_one_line_errors(tmp_path: Path, body: str, message: str) -> None:
-    with pytest.raises(CLIError) as raised:
+    with pytest.raises(SweepError) as raised:  # the spec knows nothing of the CLI; pcn sweep shows it
         load_sweep(write_sweep(tmp_path, body))
     assert message in str(raised.value) and str(tmp_path) in str(raised.value)
 
@@ -94,8 +94,8 @@ def test_igd_is_minimised_unless_told_otherwise(tmp_path: Path) -> None:
 def test_importing_and_registering_the_command_does_not_import_ray() -> None:
     code = (
         "import argparse, sys\n"
-        "import agent.sweep\n"
-        "agent.sweep.register(argparse.ArgumentParser().add_subparsers())\n"
+        "import agent.sweep.cli, agent.sweep.spec\n"
+        "agent.sweep.cli.register(argparse.ArgumentParser().add_subparsers())\n"
         "assert 'ray' not in sys.modules, 'ray imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
@@ -160,6 +160,7 @@ def test_driver_writes_results_failures_and_restarted_attempts_into_the_store(tm
     driver.on_trial_start(0, [], trial)
     result = {"train": [[60, {"loss": 0.5}], [120, {"loss": 0.25}]], "evals": [[120, {"hypervolume": 7.5}, []]]}
     driver.on_trial_result(1, [], trial, result)
+    driver.on_trial_result(1, [], trial, {"status": "finished", "kept": [130, 120]})  # keep_best's choice
     driver.on_trial_error(2, [], trial)
     store = driver.store
     run = store.get_run("demo-abcde_00000")
@@ -169,6 +170,7 @@ def test_driver_writes_results_failures_and_restarted_attempts_into_the_store(tm
         (60, "train/loss", 0.5),
         (120, "train/loss", 0.25),
         (120, "eval/hypervolume", 7.5),
+        (130, "eval/kept_step", 120.0),
     ]
 
     cut_off = FakeTrial("abcde_00001")
@@ -187,7 +189,7 @@ def test_a_pickled_driver_callback_comes_back_as_the_live_one(tmp_path: Path) ->
     pytest.importorskip("ray.tune")
     import pickle
 
-    from agent.sweep import _ACTIVE_DRIVERS, driver_callback_class
+    from agent.sweep.driver import _ACTIVE_DRIVERS, driver_callback_class
 
     driver = driver_callback_class()(driver_settings(tmp_path))
     frozen = pickle.dumps(driver)
@@ -239,7 +241,7 @@ def test_tiny_sweep_records_both_trials_saves_the_best_and_resumes_without_rerun
         assert {r.config["torch_threads"] for r in runs} == {1}
         for run in runs:
             names = {m.name for m in store.metrics(run.id)}
-            assert {"eval/hypervolume", "eval/expected_utility", "train/loss"} <= names
+            assert {"eval/hypervolume", "eval/expected_utility", "train/loss", "eval/kept_step"} <= names
             assert store.fronts(run.id)
             assert max(m.step for m in store.metrics(run.id)) >= 400
 
@@ -261,3 +263,10 @@ def test_tiny_sweep_records_both_trials_saves_the_best_and_resumes_without_rerun
         )
     finally:
         ray.shutdown()
+
+
+def test_pcn_sweep_shows_a_bad_file_as_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_sweep(tmp_path, "env: ccdst-v0\nsearch: bayes\n")
+    assert main(["sweep", str(path), "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "`search` must be one of" in err and str(path) in err and "Traceback" not in err
