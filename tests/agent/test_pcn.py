@@ -175,9 +175,15 @@ def test_same_seed_gives_the_same_front() -> None:
 
 
 def test_training_uses_only_the_given_torch_threads() -> None:
-    trainer = tiny_trainer()
-    assert torch.get_num_threads() == 1
-    trainer.close()
+    previous = torch.get_num_threads()
+    try:
+        for left_over, asked in ((3, 1), (1, 2)):  # whatever an earlier test or the machine left
+            torch.set_num_threads(left_over)
+            trainer = tiny_trainer(torch_threads=asked)
+            assert torch.get_num_threads() == asked
+            trainer.close()
+    finally:
+        torch.set_num_threads(previous)
 
 
 @pytest.mark.slow
