@@ -6,7 +6,7 @@ CAPQL, an archive member for PGMORL) runs one undiscounted episode with determin
 through `agent.rollout.rollout`, the achieved returns form the front, and `agent.metrics.indicators`
 scores it with the environment's reference point and the same equally spaced weights.
 
-Each result is one JSON file, `<out>/<env>/<algorithm>-seed<k>.json`, holding the front, the
+Each result is one JSON file (schema: agent/results.py), `<out>/<env>/<algorithm>-seed<k>.json`, holding the front, the
 indicators, the learning curve where there is one, wall time, steps per second, hyperparameters and
 the exact command. Files already present are skipped, so a grid can be completed over several
 invocations; nothing outlives the command that started it.
@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import json
 import logging
 import math
 import os
@@ -39,25 +38,17 @@ from agent.buffer import distinct_non_dominated
 from agent.commands import sample_evaluation_commands
 from agent.config import preset_config
 from agent.evaluation import Scorer, evaluate_commands, point_dicts, run_episode
+from agent.results import ALGORITHM_LABELS as ALGORITHM_LABELS  # where the labels used to live
+from agent.results import ResultFile, result_path, write_result
 
 logger = logging.getLogger(__name__)
 
 ALGORITHMS = ("pcn", "morl-pcn", "capql", "pgmorl", "pcn-sampled", "morl-pcn-sampled", "morl-pcn-best")
-ALGORITHM_LABELS = {
-    "pcn": "pcn-explorer PCN",
-    "morl-pcn": "morl-baselines PCN",
-    "capql": "CAPQL",
-    "pgmorl": "PGMORL",
-    "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
-    "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
-    "morl-pcn-best": "morl-baselines PCN, keeping its best evaluation",
-}
 ENVIRONMENTS = (
     "ccdst-v0",
     "mo-lunar-lander-continuous-deterministic-v0",
     "mo-mountaincarcontinuous-deterministic-v0",
 )
-RESULT_FORMAT_VERSION = 1
 NUM_EVAL_WEIGHTS = 50  # expected utility, and CAPQL's evaluation weights
 CURVE_POINTS = 10  # evaluations along training, where the algorithm can be paused
 CURVE_METRICS = ("hypervolume", "expected_utility", "fidelity", "mean_shortfall")
@@ -405,10 +396,6 @@ RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
 
 
 # --------------------------------------------------------------------------- files
-def result_path(out: Path, algorithm: str, env_id: str, seed: int) -> Path:
-    return out / env_id / f"{algorithm}-seed{seed}.json"
-
-
 def supported(algorithm: str, env_id: str) -> bool:
     return not (algorithm == "pgmorl" and env_id.startswith("mo-lunar-lander"))
 
@@ -418,7 +405,6 @@ def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, comma
     result = RUNNERS[algorithm](env_id, seed, steps)
     metrics = _score(result.points, env_id)
     payload = {
-        "format_version": RESULT_FORMAT_VERSION,
         "algorithm": algorithm,
         "env": env_id,
         "seed": seed,
@@ -436,12 +422,8 @@ def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, comma
         "versions": {n: metadata.version(n) for n in ("pcn-explorer", "morl-baselines", "torch")},
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    path = result_path(out, algorithm, env_id, seed)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = path.with_suffix(".json.tmp")
-    staging.write_text(json.dumps(payload, indent=1, allow_nan=False))
-    os.replace(staging, path)
-    return path
+    # validated against the schema the readers use (agent/results.py) before anything is written
+    return write_result(result_path(out, algorithm, env_id, seed), ResultFile.model_validate(payload))
 
 
 def _csv(text: str) -> list[str]:

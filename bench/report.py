@@ -10,7 +10,6 @@ docs/results/<env>-curves.png / <env>-fronts.png. docs/results.md includes the t
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 from collections import defaultdict
 from pathlib import Path
@@ -22,7 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from agent.compare import ALGORITHM_LABELS, ALGORITHMS
+from agent.compare import ALGORITHMS
+from agent.results import ALGORITHM_LABELS, read_results
 
 ORDER = list(ALGORITHMS)
 LABELS = ALGORITHM_LABELS
@@ -35,8 +35,8 @@ ENV_LABELS = {
 
 def load(folder: Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
     results: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
-    for path in sorted(folder.glob("*/*.json")):
-        data = json.loads(path.read_text())
+    for _, result in read_results(folder):  # validated by agent/results.py's schema
+        data = result.model_dump(exclude_unset=True)
         results[data["env"]][data["algorithm"]].append(data)
     return results
 
