@@ -40,7 +40,10 @@ from safetensors.torch import load_file, save_file
 from agent.envs import require_registered_env_id, require_safe_env_kwargs
 from agent.model import ModelSpec, PCNModel, Policy
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Version 2 added the action head (`model.action_head`, `action_bins`, `action_components`) and observation
+normalisation (`model.normalize_observations`, tensors `obs_shift` and `obs_scale`)."""
+READABLE_FORMAT_VERSIONS = (1, 2)
 WEIGHTS_FILE = "model.safetensors"
 META_FILE = "checkpoint.json"
 FRONT_FILE = "front.json"
@@ -58,8 +61,10 @@ class CheckpointError(ValueError):
 
 
 def _known_format_version(value: int) -> int:
-    if value != FORMAT_VERSION:
-        raise ValueError(f"unknown format_version {value}; this pcn-explorer reads version {FORMAT_VERSION}")
+    if value not in READABLE_FORMAT_VERSIONS:
+        raise ValueError(
+            f"unknown format_version {value}; this pcn-explorer reads versions {list(READABLE_FORMAT_VERSIONS)}"
+        )
     return value
 
 
@@ -103,6 +108,11 @@ class ModelInfo(_Strict):
     hidden_dim: int = Field(gt=0, le=MAX_HIDDEN)
     continuous: bool
     tanh_output: bool
+    # format 2: the action head; a version-1 checkpoint has the regression head
+    action_head: Literal["mse", "bins", "mixture"] = "mse"
+    action_bins: int = Field(default=0, ge=0, le=1024)
+    action_components: int = Field(default=0, ge=0, le=64)
+    normalize_observations: bool = False
 
 
 class CheckpointMeta(_Strict):
@@ -561,7 +571,10 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(
             f"{weights_path}: sha256 does not match checkpoint.json field 'weights_sha256' (truncated or replaced file)"
         )
-    spec = ModelSpec(**meta.model.model_dump())
+    try:
+        spec = ModelSpec(**meta.model.model_dump())
+    except ValueError as exc:
+        raise CheckpointError(f"{meta_path}: field 'model': {exc}") from None
     low, high = _bounds(meta)
     scaling_factor = np.array(meta.scaling_factor, dtype=np.float32)
     _check_header(weights_path, meta_path, expected_tensors(spec, scaling_factor, low, high))

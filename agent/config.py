@@ -78,6 +78,21 @@ class PCNConfig:
     It smooths out the update-to-update jitter a high learning rate leaves in the actions."""
     crowding_threshold: float = 0.2
     """Episodes whose crowding distance is at most this are penalised when pruning."""
+    action_head: Literal["mse", "bins", "mixture"] = "mse"
+    """How continuous actions are learned: "mse" regresses one action vector (the thesis's head);
+    "bins" learns a categorical distribution per action dimension over `action_bins` evenly spaced
+    values between the bounds, by cross-entropy, and acts on its most likely bin, so where episodes
+    in one state took different actions for one command it picks one of them instead of their mean."""
+    action_bins: int = 0
+    """Bins per action dimension of the bins head (0: 21 where the head is bins; unused otherwise)."""
+    action_components: int = 0
+    """Gaussian components of the mixture head, which models the action vector jointly and acts on
+    its most likely component's mean (0: 5 where the head is mixture; unused otherwise)."""
+    normalize_observations: bool = False
+    """Shift and scale observations by the mean and standard deviation of the warm-up episodes'
+    (fixed from then on and saved with the weights). The state embedding is a sigmoid of a linear
+    map: an observation whose scale is tiny (the mountain car's velocity spans 0.14) barely moves it
+    otherwise, so the policy can hardly tell which way the car is going."""
     tanh_output: bool | None = None
     """Bound continuous actions with tanh rescaled to the Box bounds. None: on where bounds are finite;
     False reproduces the thesis's first, unbounded version."""
@@ -157,6 +172,14 @@ class PCNConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:
             raise ValueError("learning_rate must be positive")
+        if self.action_head not in ("mse", "bins", "mixture"):
+            raise ValueError(f"action_head must be 'mse', 'bins' or 'mixture', got {self.action_head!r}")
+        if self.action_components != 0 and not 1 <= self.action_components <= 64:
+            raise ValueError(f"action_components must be 0 (default) or in [1, 64], got {self.action_components}")
+        if self.action_bins != 0 and not 2 <= self.action_bins <= 1024:
+            raise ValueError(f"action_bins must be 0 (default) or in [2, 1024], got {self.action_bins}")
+        if self.action_head != "mse" and self.tanh_output:
+            raise ValueError(f"tanh_output is for the mse head; the {self.action_head} head must have it off")
 
 
 # --------------------------------------------------------------------------- the fields, described

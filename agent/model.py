@@ -1,19 +1,41 @@
 """The PCN network: a state embedding times a command embedding, then an MLP head.
 
 The command is (desired return, desired horizon) multiplied by a per-objective scaling factor
-(thesis appendix A.3). The continuous head regresses one action vector; where the action space has
-finite bounds it is squashed by tanh and rescaled to them. The discrete head returns logits.
-Scaling factor and bounds are buffers, so they travel with the weights in the checkpoint.
+(thesis appendix A.3). Three heads:
+
+- ``mse`` (the thesis's): regresses one action vector with mean squared error; where the action
+  space has finite bounds it may be squashed by tanh and rescaled to them. Where different episodes
+  took different actions in the same state for the same command, it learns their average, which is
+  often no episode's action (a car that pushes neither way, an engine that dithers at zero).
+- ``bins``: a categorical distribution per action dimension over ``action_bins`` evenly spaced
+  values from the lower to the upper bound (as RT-1 discretises each dimension), trained with the
+  cross-entropy the discrete head uses, on a two-hot target (the two bins around the action,
+  weighted by nearness) so no precision is lost between bins. Acting greedily it takes the most
+  likely bin and refines it by the probability-weighted mean of that bin and its two neighbours: it
+  commits to one mode and stays exact inside it.
+- ``mixture``: a mixture of ``action_components`` Gaussians over the whole action vector (a mixture
+  density network), trained by negative log-likelihood; it acts on the mean of its most likely
+  component. Unlike ``bins``, it keeps the action dimensions of one mode together (the lander's
+  main and side engine fire as one episode fired them).
+- discrete action spaces: logits, cross-entropy, argmax.
+
+Scaling factor, bounds and bin values are buffers, so they travel with the weights in the checkpoint.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+ActionHead = Literal["mse", "bins", "mixture"]
+ACTION_HEADS: tuple[str, ...] = ("mse", "bins", "mixture")
+LOG_STD_RANGE = (-7.0, 1.0)
+"""Bounds of the mixture components' log standard deviations, so the likelihood stays finite."""
 
 
 @dataclass(frozen=True)
@@ -26,17 +48,58 @@ class ModelSpec:
     hidden_dim: int
     continuous: bool
     tanh_output: bool
+    action_head: str = "mse"
+    """How continuous actions are represented: "mse" (one regressed vector) or "bins"."""
+    action_bins: int = 0
+    """Bins per action dimension of the "bins" head (0 for the others)."""
+    action_components: int = 0
+    """Gaussian components of the "mixture" head (0 for the others)."""
+    normalize_observations: bool = False
+    """Observations are shifted and scaled (buffers `obs_shift`, `obs_scale`) before the embedding."""
 
-    def to_dict(self) -> dict[str, int | bool]:
+    def __post_init__(self) -> None:
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {self.action_head!r}")
+        if self.action_head != "mse" and self.tanh_output:
+            raise ValueError(f"tanh_output is for the mse head; the {self.action_head} head must have it off")
+        if self.action_head == "bins":
+            if not self.continuous:
+                raise ValueError("the bins head is for continuous (Box) actions")
+            if not 2 <= self.action_bins <= 1024:
+                raise ValueError(f"action_bins must be in [2, 1024], got {self.action_bins}")
+        elif self.action_bins != 0:
+            raise ValueError(f"action_bins is only for the bins head, got {self.action_bins}")
+        if self.action_head == "mixture":
+            if not self.continuous:
+                raise ValueError("the mixture head is for continuous (Box) actions")
+            if not 1 <= self.action_components <= 64:
+                raise ValueError(f"action_components must be in [1, 64], got {self.action_components}")
+        elif self.action_components != 0:
+            raise ValueError(f"action_components is only for the mixture head, got {self.action_components}")
+
+    @property
+    def output_dim(self) -> int:
+        """Width of the head's last layer."""
+        if self.action_head == "bins":
+            return self.action_dim * self.action_bins
+        if self.action_head == "mixture":  # per component: a logit, a mean and a log-std per dimension
+            return self.action_components * (1 + 2 * self.action_dim)
+        return self.action_dim
+
+    def to_dict(self) -> dict[str, int | bool | str]:
         return asdict(self)
 
 
 class PCNModel(nn.Module):
-    """Maps (observation, desired return, desired horizon) to an action (continuous) or logits."""
+    """Maps (observation, desired return, desired horizon) to the head's output: an action (mse),
+    per-dimension bin logits (bins) or action logits (discrete). `greedy` turns it into actions."""
 
     scaling_factor: torch.Tensor
     action_scale: torch.Tensor
     action_bias: torch.Tensor
+    bin_values: torch.Tensor
+    obs_shift: torch.Tensor
+    obs_scale: torch.Tensor
 
     def __init__(
         self,
@@ -60,33 +123,119 @@ class PCNModel(nn.Module):
         high_t = torch.as_tensor(np.asarray(high, dtype=np.float32))
         self.register_buffer("action_scale", (high_t - low_t) / 2.0)
         self.register_buffer("action_bias", (high_t + low_t) / 2.0)
+        if spec.action_head == "bins":
+            if action_low is None or action_high is None or not np.all(np.isfinite(low) & np.isfinite(high)):
+                raise ValueError("the bins head needs finite action bounds")
+            fractions = torch.linspace(0.0, 1.0, spec.action_bins)
+            self.register_buffer("bin_values", low_t[:, None] + (high_t - low_t)[:, None] * fractions[None, :])
+
+        if spec.normalize_observations:
+            self.register_buffer("obs_shift", torch.zeros(spec.obs_dim))
+            self.register_buffer("obs_scale", torch.ones(spec.obs_dim))
 
         hidden = spec.hidden_dim
         self.state_embedding = nn.Sequential(nn.Linear(spec.obs_dim, hidden), nn.Sigmoid())
         self.command_embedding = nn.Sequential(nn.Linear(spec.reward_dim + 1, hidden), nn.Sigmoid())
-        self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, spec.action_dim))
+        self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, spec.output_dim))
 
     def forward(
         self, observation: torch.Tensor, desired_return: torch.Tensor, desired_horizon: torch.Tensor
     ) -> torch.Tensor:
-        """Batched forward pass; `desired_horizon` has shape (batch, 1)."""
+        """Batched forward pass; `desired_horizon` has shape (batch, 1). The bins head returns
+        logits of shape (batch, action_dim, action_bins)."""
         command = torch.cat((desired_return, desired_horizon), dim=-1) * self.scaling_factor
+        if self.spec.normalize_observations:
+            observation = (observation - self.obs_shift) / self.obs_scale
         fused = self.state_embedding(observation) * self.command_embedding(command)
         out = self.head(fused)
+        if self.spec.action_head == "bins":
+            return out.reshape(out.shape[0], self.spec.action_dim, self.spec.action_bins)
+        if self.spec.action_head == "mixture":
+            return out
         if self.spec.continuous and self.spec.tanh_output:
             out = torch.tanh(out) * self.action_scale + self.action_bias
         return out
 
+    def greedy(self, output: torch.Tensor) -> torch.Tensor:
+        """The greedy continuous action of a head output (mse: the output itself; bins: the most
+        likely bin, refined by the probability-weighted mean over it and its two neighbours)."""
+        if self.spec.action_head == "mixture":
+            logits, means, _ = self.mixture(output)
+            best = logits.argmax(dim=-1)
+            return means[torch.arange(output.shape[0], device=output.device), best]
+        if self.spec.action_head != "bins":
+            return output
+        probs = torch.softmax(output, dim=-1)
+        best = probs.argmax(dim=-1, keepdim=True)
+        window = (best + torch.arange(-1, 2, device=output.device)).clamp(0, self.spec.action_bins - 1)
+        weights = torch.gather(probs, -1, window)
+        # at an edge the clamped window repeats the edge bin: count it once
+        repeated = torch.cat(
+            (torch.zeros_like(window[..., :1], dtype=torch.bool), window[..., 1:] == window[..., :-1]), -1
+        )
+        weights = weights.masked_fill(repeated, 0.0)
+        values = torch.gather(self.bin_values.expand(output.shape[0], -1, -1), -1, window)
+        return (weights * values).sum(-1) / weights.sum(-1)
+
+    def loss(self, output: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The training loss of a head output against the actions taken: MSE (mse head),
+        cross-entropy on two-hot bin targets (bins head) or on the action index (discrete)."""
+        if not self.spec.continuous:
+            return F.cross_entropy(output, actions.long())
+        actions = actions.reshape(output.shape[0], self.spec.action_dim)
+        if self.spec.action_head == "mixture":
+            logits, means, log_stds = self.mixture(output)
+            z = (actions[:, None, :] - means) / log_stds.exp()
+            # log N(a; mean, std) per component, summed over dimensions (constant dropped)
+            component = -0.5 * z.pow(2).sum(-1) - log_stds.sum(-1)
+            return -torch.logsumexp(torch.log_softmax(logits, dim=-1) + component, dim=-1).mean()
+        if self.spec.action_head != "bins":
+            return F.mse_loss(output, actions)
+        return F.cross_entropy(output.transpose(1, 2), self.two_hot(actions).transpose(1, 2))
+
+    def mixture(self, output: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The mixture head's output as component logits (batch, K), means and log standard
+        deviations (batch, K, action_dim); means in action units (scaled to the bounds)."""
+        k, dim = self.spec.action_components, self.spec.action_dim
+        logits = output[:, :k]
+        means = output[:, k : k + k * dim].reshape(-1, k, dim) * self.action_scale + self.action_bias
+        log_stds = output[:, k + k * dim :].reshape(-1, k, dim).clamp(*LOG_STD_RANGE) + self.action_scale.log()
+        return logits, means, log_stds
+
+    def two_hot(self, actions: torch.Tensor) -> torch.Tensor:
+        """(batch, action_dim) actions as (batch, action_dim, bins) targets on the two nearest bins,
+        weighted so their mean is the action (clipped to the bounds)."""
+        low, high = self.bin_values[:, 0], self.bin_values[:, -1]
+        position = (actions.clamp(low, high) - low) / (high - low) * (self.spec.action_bins - 1)
+        lower = position.floor().clamp(max=self.spec.action_bins - 2)
+        upper_weight = (position - lower).unsqueeze(-1)
+        target = torch.zeros((*actions.shape, self.spec.action_bins), dtype=actions.dtype, device=actions.device)
+        index = lower.long().unsqueeze(-1)
+        target.scatter_(-1, index, 1.0 - upper_weight)
+        target.scatter_(-1, index + 1, upper_weight)
+        return target
+
+    @torch.no_grad()
+    def set_observation_statistics(self, observations: np.ndarray) -> None:
+        """Fix the observation normalisation to the mean and standard deviation of `observations`
+        (a dimension that does not vary keeps scale 1)."""
+        if not self.spec.normalize_observations:
+            raise ValueError("this model was built without observation normalisation")
+        data = np.asarray(observations, dtype=np.float64).reshape(-1, self.spec.obs_dim)
+        std = data.std(axis=0)
+        self.obs_shift.copy_(torch.as_tensor(data.mean(axis=0), dtype=torch.float32))
+        self.obs_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
+
     @torch.no_grad()
     def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
-        """Greedy actions for a batch: the regressed action, or the most likely discrete action."""
+        """Greedy actions for a batch: the head's greedy action, or the most likely discrete action."""
         out = self(
             torch.as_tensor(observation, dtype=torch.float32),
             torch.as_tensor(desired_return, dtype=torch.float32),
             torch.as_tensor(desired_horizon, dtype=torch.float32).reshape(-1, 1),
         )
         if self.spec.continuous:
-            return out.numpy()
+            return self.greedy(out).numpy()
         return out.argmax(dim=-1).numpy()
 
 

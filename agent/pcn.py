@@ -20,7 +20,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 import agent.envs as envs
 from agent import checkpoint as ckpt
@@ -35,6 +34,12 @@ from agent.model import ModelSpec, PCNModel, Policy
 from agent.objectives import objective_names
 
 logger = logging.getLogger(__name__)
+
+DEFAULT_ACTION_BINS = 21
+"""Bins per action dimension of the bins head when the config leaves it at 0: an odd count, so the
+middle of the range (and both bounds) is a bin of its own."""
+DEFAULT_ACTION_COMPONENTS = 5
+"""Gaussian components of the mixture head when the config leaves it at 0."""
 
 
 @dataclass
@@ -104,9 +109,14 @@ class PCNTrainer:
         else:
             self.action_dim = int(action_space.n)  # type: ignore[attr-defined]
         self.action_low, self.action_high = finite_bounds(action_space)
+        bins = config.action_head == "bins"
+        if bins and (not self.continuous or self.action_low is None):
+            raise ValueError(
+                f"the bins head needs a Box action space with finite bounds; {config.env_id} has {action_space}"
+            )
         tanh_output = config.tanh_output
         if tanh_output is None:
-            tanh_output = self.continuous and self.action_low is not None
+            tanh_output = self.continuous and self.action_low is not None and config.action_head == "mse"
         if tanh_output and self.action_low is None:
             raise ValueError("tanh_output needs finite action bounds")
 
@@ -127,7 +137,20 @@ class PCNTrainer:
         self.known_front = envs.known_front(config.env_id)
         self.scorer = Scorer(self.ref_point, config.num_eval_weights, self.known_front)
 
-        spec = ModelSpec(self.obs_dim, self.action_dim, d, config.hidden_dim, self.continuous, bool(tanh_output))
+        spec = ModelSpec(
+            self.obs_dim,
+            self.action_dim,
+            d,
+            config.hidden_dim,
+            self.continuous,
+            bool(tanh_output),
+            action_head=config.action_head if self.continuous else "mse",
+            action_bins=(config.action_bins or DEFAULT_ACTION_BINS) if bins else 0,
+            action_components=(config.action_components or DEFAULT_ACTION_COMPONENTS)
+            if self.continuous and config.action_head == "mixture"
+            else 0,
+            normalize_observations=config.normalize_observations,
+        )
         self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
         # fused Adam is a third faster than the default for these small CPU networks
         self.optimizer = torch.optim.Adam(
@@ -260,7 +283,8 @@ class PCNTrainer:
                 torch.from_numpy(observations),
                 torch.from_numpy(desired_return),
                 torch.from_numpy(desired_horizon).reshape(-1, 1),
-            ).numpy()
+            )
+            out = (self.acting_model.greedy(out) if self.continuous else out).numpy()
         if self.exploration is not None:
             return self.exploration.perturb(out, ratio, env_indices, timesteps, clip=self.config.clip_targets)
         # Discrete: sample from the softmax, as in the original PCN.
@@ -282,10 +306,7 @@ class PCNTrainer:
             torch.from_numpy(batch.desired_returns),
             torch.from_numpy(batch.desired_horizons).reshape(-1, 1),
         )
-        if self.continuous:
-            loss = F.mse_loss(prediction, torch.from_numpy(batch.actions).reshape(prediction.shape))
-        else:
-            loss = F.cross_entropy(prediction, torch.from_numpy(batch.actions).long())
+        loss = self.model.loss(prediction, torch.from_numpy(batch.actions))
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -391,6 +412,8 @@ class PCNTrainer:
         try:
             for start in range(0, config.num_er_episodes, self.num_envs):
                 self.collect(min(self.num_envs, config.num_er_episodes - start), commands=None)
+            if config.normalize_observations:
+                self._fix_observation_statistics()
             next_eval = config.eval_every if config.eval_every > 0 else math.inf
             while self.global_step < config.total_timesteps and not self.stop_requested:
                 iteration_start = time.perf_counter()
@@ -415,6 +438,13 @@ class PCNTrainer:
             for callback in self.callbacks:
                 callback.on_train_end(self.global_step, status, None if self.restored is None else self.restored.step)
         return TrainResult(self.global_step, wall, status, self.last_eval, self.last_points)
+
+    def _fix_observation_statistics(self) -> None:
+        """Normalise observations by the warm-up episodes' statistics, in both networks."""
+        observations = np.concatenate([e.observations for e in self.buffer.episodes])
+        self.model.set_observation_statistics(observations)
+        if self.acting_model is not self.model:
+            self.acting_model.set_observation_statistics(observations)
 
     def _evaluate_and_report(self) -> None:
         metrics, points = self.evaluate()

@@ -56,7 +56,7 @@ def test_save_then_load_gives_identical_actions(ccdst_checkpoint: Path) -> None:
 
 def test_checkpoint_metadata_is_complete(ccdst_checkpoint: Path) -> None:
     meta = read_meta(ccdst_checkpoint)
-    assert meta.env.id == "ccdst-v0" and meta.format_version == 1
+    assert meta.env.id == "ccdst-v0" and meta.format_version == 2
     assert meta.spaces.objective_names == ["time", "treasure"]
     assert meta.steps >= 1_500 and meta.seed == 0 and meta.wall_time > 0
     assert meta.command.startswith("test fixture")

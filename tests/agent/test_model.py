@@ -63,3 +63,79 @@ def test_discrete_head_acts_by_argmax() -> None:
         model.head[-1].bias.copy_(torch.tensor([0.0, 3.0, 1.0, 2.0]))
     actions = model.act(np.zeros((5, 2), np.float32), np.zeros((5, 2), np.float32), np.ones(5, np.float32))
     assert actions.tolist() == [1, 1, 1, 1, 1]
+
+
+def _bins_model(bins: int = 11) -> PCNModel:
+    spec = ModelSpec(3, 2, 2, 32, continuous=True, tanh_output=False, action_head="bins", action_bins=bins)
+    return PCNModel(spec, np.ones(3), np.array([-1.0, 0.0]), np.array([1.0, 2.0]))
+
+
+def test_two_hot_targets_average_back_to_the_action() -> None:
+    model = _bins_model()
+    actions = torch.tensor([[0.13, 1.99], [-1.0, 0.0], [1.0, 2.0], [-3.0, 5.0]])
+    target = model.two_hot(actions)
+    assert target.shape == (4, 2, 11)
+    np.testing.assert_allclose(target.sum(-1).numpy(), 1.0, rtol=1e-6)
+    # 0.13 lies 0.65 of the way from bin 5 (0.0) to bin 6 (0.2): two bins, weights 0.35 and 0.65
+    np.testing.assert_allclose(target[0, 0, 5:7].numpy(), [0.35, 0.65], rtol=1e-5)
+    assert int((target[0, 0] > 0).sum()) == 2
+    means = (target * model.bin_values).sum(-1)
+    # out-of-bounds actions are clipped to the bounds first
+    np.testing.assert_allclose(means.numpy(), [[0.13, 1.99], [-1.0, 0.0], [1.0, 2.0], [-1.0, 2.0]], atol=1e-6)
+
+
+def test_bins_greedy_is_exact_inside_a_mode_and_picks_one_of_two() -> None:
+    model = _bins_model()
+    logits = torch.log(model.two_hot(torch.tensor([[0.13, 1.99]])) + 1e-12)
+    np.testing.assert_allclose(model.greedy(logits).numpy(), [[0.13, 1.99]], atol=1e-5)
+    bimodal = torch.full((1, 2, 11), 1e-6)
+    bimodal[0, :, 0], bimodal[0, :, 10] = 0.45, 0.55
+    np.testing.assert_allclose(model.greedy(bimodal.log()).numpy(), [[1.0, 2.0]], atol=1e-4)
+
+
+def test_bins_head_learns_one_of_two_actions_where_mse_learns_their_mean() -> None:
+    """Half the episodes pushed -1 and half +1 in the same state for the same command: the
+    regression head learns 0, an action no episode took; the bins head acts on one of them."""
+    torch.manual_seed(0)
+    obs, desired, horizon = torch.ones(256, 3), torch.ones(256, 2), torch.ones(256, 1)
+    targets = torch.where(torch.arange(256)[:, None] % 2 == 0, -1.0, 1.0).repeat(1, 2)
+    targets[:, 1] = torch.where(targets[:, 0] < 0, 0.0, 2.0)  # second dimension bounds [0, 2]
+    low, high = np.array([-1.0, 0.0]), np.array([1.0, 2.0])
+    mixture = ModelSpec(3, 2, 2, 32, True, False, action_head="mixture", action_components=3)
+    heads = {
+        "mse": PCNModel(ModelSpec(3, 2, 2, 32, True, False), np.ones(3), low, high),
+        "bins": _bins_model(),
+        "mixture": PCNModel(mixture, np.ones(3), low, high),
+    }
+    greedy = {}
+    for name, model in heads.items():
+        optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+        for _ in range(1000 if name == "mixture" else 300):  # the likelihood converges slower
+            loss = model.loss(model(obs, desired, horizon), targets)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+        greedy[name] = model.act(obs[:1].numpy(), desired[:1].numpy(), horizon[:1, 0].numpy())[0]
+    np.testing.assert_allclose(greedy["mse"], [0.0, 1.0], atol=0.05)
+    # each dimension commits to one of its two actions (dimensions are modelled independently, so
+    # the pair need not be one an episode took: the mixture head models them jointly)
+    assert min(abs(greedy["bins"][0] + 1.0), abs(greedy["bins"][0] - 1.0)) < 0.02
+    assert min(abs(greedy["bins"][1] - 0.0), abs(greedy["bins"][1] - 2.0)) < 0.02
+    # the mixture keeps a mode's dimensions together: one of the two pairs episodes took
+    pairs = [np.array([-1.0, 0.0]), np.array([1.0, 2.0])]
+    assert min(float(np.abs(greedy["mixture"] - pair).max()) for pair in pairs) < 0.05
+
+
+def test_bins_spec_is_checked() -> None:
+    import pytest
+
+    with pytest.raises(ValueError, match="action_bins"):
+        ModelSpec(3, 2, 2, 8, True, False, action_head="bins", action_bins=1)
+    with pytest.raises(ValueError, match="tanh_output"):
+        ModelSpec(3, 2, 2, 8, True, True, action_head="bins", action_bins=11)
+    with pytest.raises(ValueError, match="action_components"):
+        ModelSpec(3, 2, 2, 8, True, False, action_head="mixture", action_components=0)
+    with pytest.raises(ValueError, match="continuous"):
+        ModelSpec(3, 2, 2, 8, False, False, action_head="bins", action_bins=11)
+    with pytest.raises(ValueError, match="finite action bounds"):
+        PCNModel(ModelSpec(3, 2, 2, 8, True, False, action_head="bins", action_bins=11), np.ones(3))
