@@ -90,6 +90,8 @@ def test_version_1_checkpoints_load_with_the_regression_head(ccdst_checkpoint: P
 
 
 def test_heads_need_bounded_continuous_actions() -> None:
+    import mo_gymnasium  # noqa: F401  (registers deep-sea-treasure-v0, a discrete task)
+
     with pytest.raises(ValueError, match="bins head needs a Box action space"):
         PCNTrainer(preset_config("deep-sea-treasure-v0", total_timesteps=10, action_head="bins"))
     with pytest.raises(ValueError, match="tanh_output is for the mse head"):
