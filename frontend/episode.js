@@ -6,6 +6,13 @@ import { $, actionNames, el, fmt } from "./ui.js";
 
 const CHART_INTERVAL_MS = 80; // redraw the charts at most ~12 times a second while streaming
 
+/** Run `callback` in a task right after the current frame is painted (call from an animation frame). */
+function afterPaint(callback) {
+  const channel = new MessageChannel();
+  channel.port1.onmessage = () => callback();
+  channel.port2.postMessage(null);
+}
+
 export class EpisodeView {
   constructor() {
     this.names = [];
@@ -32,6 +39,12 @@ export class EpisodeView {
     this.live = false;
     this.finished = false;
     this.cursor = null;
+    this.markedStep = false;
+    this.markedFrame = false;
+    this.stepPainted = false;
+    this.framePainted = false;
+    this.firstPaintDone = false;
+    this.firstPaintCallbacks = [];
   }
 
   configure({ names, envId, action }) {
@@ -56,6 +69,7 @@ export class EpisodeView {
 
   start({ desired, horizon, fps }) {
     this.pause();
+    clearTimeout(this.chartTimer);
     this.reset();
     this.desired = desired;
     this.horizon = horizon;
@@ -67,10 +81,13 @@ export class EpisodeView {
     this.showFrame(null, "Waiting for the first frame…");
     this.updatePlayer();
     this.renderScoreboard(-1);
-    this.drawCharts(true);
+    // New axes for the new episode, drawn after its first step is painted (not in the way of it).
+    this.revision = `r${Math.random()}`;
+    for (const id of ["#returns-plot", "#actions-plot"]) delete $(id).dataset.points;
   }
 
   step(message) {
+    if (!this.steps.length) performance.mark("pcn:first-step-received");
     this.steps.push(message);
     this.setStatus("running", `Step ${message.t + 1} of ${this.horizon} asked`);
     this.schedule();
@@ -85,6 +102,10 @@ export class EpisodeView {
   done(message) {
     this.live = false;
     this.finished = true;
+    // The page redraws everything once an episode is done: nothing waits for a first paint now.
+    clearTimeout(this.firstPaintTimer);
+    this.firstPaintCallbacks = [];
+    this.firstPaintDone = true;
     const reasons = { terminated: "Finished", truncated: "Time limit reached", stopped: "Stopped" };
     this.setStatus(message.reason === "stopped" ? "stopped" : "done", `${reasons[message.reason]} after ${message.length} step${message.length === 1 ? "" : "s"}`);
     $("#episode-hint").textContent = this.frames.length
@@ -112,13 +133,53 @@ export class EpisodeView {
         this.pendingFrame = null;
       }
       this.renderScoreboard(this.steps.length - 1);
-      const now = performance.now();
-      if (now - this.lastChart >= CHART_INTERVAL_MS) this.drawCharts();
-      else {
-        clearTimeout(this.chartTimer);
-        this.chartTimer = setTimeout(() => this.drawCharts(), CHART_INTERVAL_MS);
+      if (this.steps.length && !this.markedStep) {
+        // Measured in bench/frontend_latency.py: from the click to the first step on screen. A
+        // task posted from the animation frame runs once the frame (layout and paint) is done.
+        this.markedStep = true;
+        afterPaint(() => {
+          performance.mark("pcn:first-step");
+          this.stepPainted = true;
+          this.maybeFirstPaint();
+        });
       }
+      // The charts (Plotly, the heaviest drawing here) wait until the first step and frame are on
+      // screen, then follow in tasks after each frame's paint, at most every 80 ms.
+      if (this.firstPaintDone) this.scheduleCharts();
     });
+  }
+
+  scheduleCharts() {
+    clearTimeout(this.chartTimer);
+    const wait = Math.max(0, CHART_INTERVAL_MS - (performance.now() - this.lastChart));
+    this.chartTimer = setTimeout(() => this.drawCharts(), wait);
+  }
+
+  /**
+   * Run `callback` once the episode's first step (and, with video, its first frame) is on screen:
+   * heavy redraws elsewhere on the page wait for that, so they never delay what the person waits for.
+   */
+  afterFirstPaint(callback) {
+    this.firstPaintCallbacks.push(callback);
+    clearTimeout(this.firstPaintTimer);
+    this.firstPaintTimer = setTimeout(() => this.runFirstPaintCallbacks(), 1000); // nothing came: do it anyway
+    this.maybeFirstPaint();
+  }
+
+  maybeFirstPaint() {
+    const video = $("#video")?.checked !== false;
+    if (!this.firstPaintDone && this.stepPainted && (!video || this.framePainted || this.finished)) this.runFirstPaintCallbacks();
+  }
+
+  runFirstPaintCallbacks() {
+    clearTimeout(this.firstPaintTimer);
+    if (this.firstPaintDone) return;
+    this.firstPaintDone = true;
+    const waiting = this.firstPaintCallbacks.splice(0);
+    setTimeout(() => {
+      waiting.forEach((callback) => callback());
+      if (this.live) this.scheduleCharts();
+    }, 0);
   }
 
   drawCharts(resetZoom = false) {
@@ -196,7 +257,23 @@ export class EpisodeView {
       box.textContent = $("#video")?.checked === false && this.live ? "Video is off for this episode" : placeholder;
       return;
     }
-    if (image.getAttribute("src") !== frame.src) image.src = frame.src;
+    if (image.getAttribute("src") !== frame.src) {
+      image.src = frame.src;
+      if (!this.markedFrame) {
+        this.markedFrame = true;
+        image.decode().then(
+          () =>
+            requestAnimationFrame(() =>
+              afterPaint(() => {
+                performance.mark("pcn:first-frame");
+                this.framePainted = true;
+                this.maybeFirstPaint();
+              }),
+            ),
+          () => this.maybeFirstPaint(),
+        );
+      }
+    }
     image.dataset.t = String(frame.t);
     image.hidden = false;
     box.hidden = true;

@@ -5,7 +5,7 @@ import { History } from "./history.js";
 import { COLORS, draw, front2D, front3D, frontCounts, parallel, projections, scatterMatrix } from "./plots.js";
 import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { EpisodeView } from "./episode.js";
-import { $, banner, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader } from "./ui.js";
+import { $, banner, checkHealthNow, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
 
 const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
 const MAX_SEED = 2 ** 31 - 1;
@@ -220,7 +220,12 @@ function wireFrontClicks(node, dims) {
 }
 
 function onFrontClick(event, node, dims) {
-  const point = (event.points ?? []).find((p) => p.data?.meta === "front");
+  // The pointer event's own time, so the latency measured includes Plotly's click handling.
+  performance.clearMarks();
+  performance.mark("pcn:click", event.event?.timeStamp ? { startTime: event.event.timeStamp } : undefined);
+  let point = (event.points ?? []).find((p) => p.data?.meta === "front");
+  // The last result's star (or an earlier query's ring) may sit on a dot: a click there means the dot.
+  if (!point && dims === 2) point = frontPointUnder(event, node);
   if (point) {
     const index = point.customdata ?? point.pointIndex ?? point.pointNumber;
     const pointIndex = Array.isArray(index) ? index[0] : index;
@@ -237,6 +242,23 @@ function onFrontClick(event, node, dims) {
   const command = { desired_return: desired, desired_horizon: nearestHorizon(desired), seed: readSeedForClick() };
   fillForm(command);
   run(command);
+}
+
+/** The front dot drawn where another marker was clicked (within a few pixels), as a Plotly point. */
+function frontPointUnder(event, node) {
+  const clicked = (event.points ?? [])[0];
+  const trace = node._fullData?.find((t) => t.meta === "front");
+  const layout = node._fullLayout;
+  if (!clicked || !trace || !layout?.xaxis) return null;
+  const px = layout.xaxis.l2p(clicked.x);
+  const py = layout.yaxis.l2p(clicked.y);
+  let best = null;
+  let bestDistance = 6; // pixels
+  trace.x.forEach((x, i) => {
+    const distance = Math.hypot(layout.xaxis.l2p(x) - px, layout.yaxis.l2p(trace.y[i]) - py);
+    if (distance < bestDistance) [best, bestDistance] = [i, distance];
+  });
+  return best === null ? null : { customdata: best };
 }
 
 /** Roll out front point `index`'s own command: the page then says whether the dot was reproduced. */
@@ -257,8 +279,14 @@ function round(value, coarse = false) {
 }
 
 function nearestHorizon(desired) {
+  const best = nearestPoint(desired);
+  return best ? Math.max(1, Math.round(best.desired_horizon)) : 10;
+}
+
+/** The front point whose outcome is nearest to `desired` (objectives scaled by their spread). */
+function nearestPoint(desired) {
   const points = state.front.points;
-  if (!points.length) return 10;
+  if (!points.length) return null;
   const spans = desired.map((_, k) => {
     const values = points.map((p) => p.achieved_return[k]);
     return Math.max(...values) - Math.min(...values) || 1;
@@ -269,7 +297,7 @@ function nearestHorizon(desired) {
     const distance = desired.reduce((sum, v, k) => sum + ((v - p.achieved_return[k]) / spans[k]) ** 2, 0);
     if (distance < bestDistance) [best, bestDistance] = [p, distance];
   }
-  return Math.max(1, Math.round(best.desired_horizon));
+  return best;
 }
 
 function readSeedForClick() {
@@ -414,17 +442,35 @@ function wireForm() {
   $("#export-csv").addEventListener("click", () => queries.exportCsv());
   $("#export-json").addEventListener("click", () => queries.exportJson());
   $("#clear-history").addEventListener("click", () => {
-    queries.clear();
+    const removed = queries.clear();
     if (state.front) drawFront();
+    banner.show("history", "info", `Cleared ${removed.length} quer${removed.length === 1 ? "y" : "ies"} from this browser.`, [
+      {
+        label: "Undo",
+        onClick: () => {
+          queries.restore(removed);
+          banner.clear("history");
+          if (state.front) drawFront();
+        },
+      },
+    ]);
   });
 }
 
 async function copyLink() {
   const { command } = readForm();
-  const url = command ? shareUrl(state.summary?.id, command) : location.href;
+  await copyText(command ? shareUrl(state.summary?.id, command) : location.href);
+}
+
+/** Copy a link to the clipboard (or show it to copy by hand where the clipboard is not allowed). */
+async function copyText(url, button = null) {
   try {
     await navigator.clipboard.writeText(url);
     banner.show("copied", "ok", "Link copied: opening it runs this query again.");
+    if (button) {
+      button.textContent = "Copied ✓";
+      setTimeout(() => (button.textContent = "Copy link"), 2000);
+    }
   } catch {
     banner.show("copied", "info", el("span", {}, "Copy this link: ", el("code", { class: "link-text" }, url)));
   }
@@ -447,10 +493,11 @@ function updateUrl(command) {
 }
 
 // ----------------------------------------------------------------------------- running
-function paceFor(horizon) {
+/** Steps a second: "Easy to follow" shows an episode of the expected length in about five seconds. */
+function paceFor(expectedSteps) {
   const speed = $("#speed").value;
   if (speed in SPEEDS) return SPEEDS[speed];
-  return Math.min(50, Math.max(3, Math.round(horizon / 5)));
+  return Math.min(60, Math.max(3, Math.round(expectedSteps / 5)));
 }
 
 async function run(command) {
@@ -483,34 +530,47 @@ async function run(command) {
   // A random seed is drawn here, so the episode can be shown, linked and exported with it.
   const seedDrawn = command.seed === null || command.seed === undefined;
   if (seedDrawn) command = { ...command, seed: randomSeed() };
+  // Offline, nothing is queued: a Run pressed now must not fire by itself once the server is back.
+  if (!(client.hello && client.socket?.readyState === WebSocket.OPEN)) {
+    setRunning(false);
+    episode.setStatus("error", "Not connected");
+    state.notConnectedShown = true;
+    banner.show("rollout", "error", "Not connected to the server, so the episode was not started. Press Run again once the header says the server is online.", [
+      { label: "Reconnect now", onClick: () => client.retryNow() },
+    ]);
+    return;
+  }
   const checkpoint = state.summary.id;
-  const fps = paceFor(command.desired_horizon);
+  const fps = paceFor(expectedLength(command));
+  const desired = command.desired_return.map(Number);
   state.pending = { ...command, checkpoint, fps };
-  state.query = { checkpoint, desired_return: command.desired_return.map(Number), desired_horizon: command.desired_horizon, seed: command.seed, seedDrawn, point: command.point ?? null, achieved_return: null };
-  updateUrl(command);
-  episode.start({ desired: state.query.desired_return, horizon: command.desired_horizon, fps });
-  setRunning(true, "Connecting…");
-  $("#result").hidden = true;
-  drawFront();
-  const video = $("#video").checked;
+  state.query = { checkpoint, desired_return: desired, desired_horizon: command.desired_horizon, seed: command.seed, seedDrawn, point: command.point ?? null, achieved_return: null };
+  // The start goes out first, synchronously: everything drawn below (the episode panel, the front
+  // with the query marked) would otherwise stand between the click and the first step.
   try {
-    await client.start({
-      checkpoint,
-      desired_return: state.query.desired_return,
-      desired_horizon: command.desired_horizon,
-      seed: command.seed,
-      frames: video,
-      frame_every: 1,
-      frame_fps: 30,
-      fps,
-    });
-    state.sent += 1;
-    state.shown = state.sent;
-    setRunning(true, "Running…");
+    client.send("start", { checkpoint, desired_return: desired, desired_horizon: command.desired_horizon, seed: command.seed, frames: $("#video").checked, frame_every: 1, frame_fps: 30, fps });
   } catch (error) {
     setRunning(false);
     banner.show("rollout", "error", `Could not start the episode: ${error.message}`);
+    return;
   }
+  performance.mark("pcn:start-sent");
+  state.sent += 1;
+  state.shown = state.sent;
+  $("#episode").dataset.fps = fps === null ? "" : String(fps);
+  updateUrl(command);
+  episode.start({ desired, horizon: command.desired_horizon, fps });
+  setRunning(true, "Running…");
+  $("#result").hidden = true;
+  // The front's redraw (Plotly, tens of milliseconds) waits until the first step is on screen.
+  episode.afterFirstPaint(() => drawFront());
+  performance.mark("pcn:run-end");
+}
+
+/** How long the episode will probably run: a clicked dot's own length, else the nearest dot's. */
+function expectedLength(command) {
+  const known = command.point?.length ?? nearestPoint(command.desired_return.map(Number))?.length;
+  return Math.max(command.desired_horizon, Number.isFinite(known) ? known : 0);
 }
 
 function randomSeed() {
@@ -527,14 +587,29 @@ function setRunning(running, text) {
 
 function wireClient() {
   client.on("state", ({ state: socketState, delay }) => {
+    // One message while the server is away (the header's health check uses the same key), and
+    // the header says so at once instead of at its next poll.
     if (socketState === "reconnecting" && delay !== undefined) {
       const seconds = Math.max(1, Math.round(delay / 1000));
-      banner.show("socket", "warn", `Lost the connection to the server. Reconnecting in ${seconds} s…`, [{ label: "Retry now", onClick: () => client.retryNow() }]);
+      const cut = state.lostEpisode ? " during the episode, so it was cut short" : "";
+      serverUnreachable(`The connection to the server dropped${cut}. Reconnecting in ${seconds} s… (nothing runs until it is back; then press Run again)`, [{ label: "Retry now", onClick: () => client.retryNow() }]);
     } else if (socketState === "open") {
       // A new socket: whatever the old one had open is gone with it.
       state.sent = state.ended = state.shown = 0;
-      if ($('#banner [data-key="socket"]')) banner.show("socket", "ok", "Reconnected to the server.");
-      setTimeout(() => banner.clear("socket"), 2500);
+      const cut = state.lostEpisode && state.pending;
+      state.lostEpisode = false;
+      if (state.notConnectedShown) {
+        state.notConnectedShown = false;
+        banner.clear("rollout");
+        episode.setStatus("idle", "Not started");
+      }
+      if (cut) {
+        banner.show("server-down", "ok", "Reconnected to the server. The episode that was cut short can run again.", [{ label: "Run again", onClick: () => state.pending && run(state.pending) }]);
+      } else if ($('#banner [data-key="server-down"]')) {
+        banner.show("server-down", "ok", "Reconnected to the server.");
+        setTimeout(() => banner.clear("server-down"), 2500);
+      }
+      checkHealthNow();
     }
   });
   client.on("hello", (hello) => {
@@ -559,9 +634,7 @@ function wireClient() {
   client.on("lost", () => {
     setRunning(false);
     episode.setStatus("error", "Connection lost");
-    banner.show("rollout", "error", "The connection to the server dropped during the episode, so it was cut short. The page is reconnecting; run it again once it is back.", [
-      { label: "Run again", onClick: () => state.pending && run(state.pending) },
-    ]);
+    state.lostEpisode = true; // said in the one server-down message that follows
   });
 }
 
@@ -766,6 +839,7 @@ async function rerun(entry) {
 }
 
 queries.shareUrl = (entry) => shareUrl(entry.checkpoint, entry);
+queries.onCopyLink = (url, button) => copyText(url, button);
 
 main().catch((error) => {
   banner.show("fatal", "error", `The page failed to start: ${error instanceof ApiError ? error.detail : error.message}`);

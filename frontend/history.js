@@ -18,6 +18,7 @@ export class History {
   constructor() {
     this.entries = load();
     this.onRerun = () => {};
+    this.onCopyLink = () => {};
     this.shareUrl = () => location.href;
   }
 
@@ -30,8 +31,17 @@ export class History {
     return full;
   }
 
+  /** Remove every entry; returns them, so the page can offer an undo. */
   clear() {
+    const removed = this.entries;
     this.entries = [];
+    this.save();
+    this.render();
+    return removed;
+  }
+
+  restore(entries) {
+    this.entries = [...entries, ...this.entries];
     this.save();
     this.render();
   }
@@ -77,7 +87,7 @@ export class History {
             "div",
             { class: "row-actions" },
             el("button", { class: "btn btn-small", type: "button", onclick: () => this.onRerun(entry) }, "Re-run"),
-            el("a", { class: "btn btn-small btn-ghost", href: this.shareUrl(entry), title: "A link that reproduces this query" }, "Link"),
+            el("button", { class: "btn btn-small btn-ghost", type: "button", title: "Copy a link that reproduces this query", dataset: { link: this.shareUrl(entry) }, onclick: (event) => this.onCopyLink(this.shareUrl(entry), event.currentTarget) }, "Copy link"),
           ),
         ),
       ),

@@ -213,7 +213,7 @@ function renderRunHead() {
   const stop = $("#stop-run");
   stop.hidden = !(run.managed && (run.status === "running" || run.status === "starting"));
   stop.disabled = run.stop_requested;
-  stop.textContent = run.stop_requested ? "Stopping…" : "Stop run";
+  if (stop.dataset.confirm !== "yes") stop.textContent = run.stop_requested ? "Stopping…" : "Stop run";
   setLive(Boolean(state.source) && state.source.readyState === EventSource.OPEN);
 }
 
@@ -387,7 +387,7 @@ function wireControls() {
     scheduleDraw();
   });
   for (const id of ["#axis-x", "#axis-y"]) $(id).addEventListener("change", scheduleDraw);
-  $("#stop-run").addEventListener("click", stopRun);
+  $("#stop-run").addEventListener("click", confirmStop);
   $("#start-form").addEventListener("submit", (event) => {
     event.preventDefault();
     startRun();
@@ -411,10 +411,30 @@ async function loadPresets() {
   $("#run-steps").value = String(state.presets[0]?.steps ?? 10000);
 }
 
+// The server's bound on a run's budget (server/schemas.py StartRunRequest.steps).
+const MAX_RUN_STEPS = 100_000_000;
+
+/** A pydantic message ("body.steps: Input should be less than or equal to 100000000") in words. */
+export function plainError(text) {
+  const names = { steps: "Steps", seed: "Seed", env: "Task" };
+  return String(text).replace(/body\.(\w+): Input should be (less|greater) than or equal to (\d+)/g, (_, field, side, bound) =>
+    `${names[field] ?? field}: ${side === "less" ? "at most" : "at least"} ${Number(bound).toLocaleString("en-US")}`,
+  );
+}
+
+function stepsError(text) {
+  if (text === "") return "Steps: enter how many environment steps to train for.";
+  if (!/^\d+$/.test(text)) return `Steps: “${text}” is not a whole number of environment steps.`;
+  const steps = Number(text);
+  if (steps < 1) return "Steps: at least 1.";
+  if (steps > MAX_RUN_STEPS) return `Steps: at most ${MAX_RUN_STEPS.toLocaleString("en-US")} on this server (you asked for ${steps.toLocaleString("en-US")}).`;
+  return "";
+}
+
 async function startRun() {
-  const stepsText = $("#run-steps").value.trim();
+  const stepsText = $("#run-steps").value.trim().replace(/[,_ ]/g, "");
   const seedText = $("#run-seed").value.trim() || "0";
-  $("#run-steps-error").textContent = /^\d+$/.test(stepsText) && Number(stepsText) >= 1 ? "" : "Steps: a whole number of environment steps, at least 1.";
+  $("#run-steps-error").textContent = stepsError(stepsText);
   $("#run-seed-error").textContent = /^\d+$/.test(seedText) && Number(seedText) < 2 ** 31 ? "" : "Seed: a whole number from 0 to 2147483647.";
   $("#start-error").textContent = "";
   if ($("#run-steps-error").textContent || $("#run-seed-error").textContent) return;
@@ -427,12 +447,32 @@ async function startRun() {
     await refreshRuns();
     selectRun(run.id);
   } catch (error) {
-    const text = error instanceof ApiError && error.busy ? `The server is already training as many runs as it allows. Stop one or wait for it to finish. (${error.message})` : error.message;
+    const text = error instanceof ApiError && error.busy ? `The server is already training as many runs as it allows. Stop one or wait for it to finish. (${error.message})` : plainError(error.message);
     $("#start-error").textContent = text;
   } finally {
     button.disabled = false;
   }
 }
+
+/** Stopping a run cannot be undone: the first press asks, a second one within 5 s stops it. */
+function confirmStop() {
+  const button = $("#stop-run");
+  if (button.dataset.confirm === "yes") {
+    clearTimeout(confirmTimer);
+    delete button.dataset.confirm;
+    stopRun();
+    return;
+  }
+  button.dataset.confirm = "yes";
+  button.textContent = "Really stop? Press again";
+  banner.show("stopped", "warn", "Stopping ends the training now (it saves its checkpoint first) and cannot be undone. Press “Really stop?” again within 5 seconds to stop it.");
+  confirmTimer = setTimeout(() => {
+    delete button.dataset.confirm;
+    banner.clear("stopped");
+    renderRunHead();
+  }, 5000);
+}
+let confirmTimer = null;
 
 async function stopRun() {
   const id = state.selected;

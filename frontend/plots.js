@@ -106,9 +106,20 @@ export function frontCounts(points) {
   return { onFront, dominated: points.filter((p) => p.dominated).length, total: points.length };
 }
 
-/** Per-point marker styles of a front trace: filled on the front, hollow and grey when dominated. */
-function frontMarker(front, size, lineWidth) {
+/**
+ * Per-point marker styles of a front trace: filled on the front, hollow and grey when dominated.
+ * WebGL traces (splom, scatter3d) take one outline for all points, so there the colour says it.
+ */
+function frontMarker(front, size, lineWidth, { webgl = false } = {}) {
   const dominated = front.points.map((p) => Boolean(p.dominated));
+  if (webgl) {
+    return {
+      color: dominated.map((d) => (d ? COLORS.dominated : COLORS.front)),
+      size,
+      symbol: dominated.map((d) => (d ? "circle-open" : "circle")),
+      line: { color: "#ffffff", width: lineWidth },
+    };
+  }
   return {
     color: dominated.map((d) => (d ? "rgba(255,255,255,0)" : COLORS.front)),
     size,
@@ -199,7 +210,7 @@ export function front3D(front, { query = null, uirevision, dims = [0, 1, 2] } = 
   const data = [{
     type: "scatter3d", mode: "markers", name: "What the policy learned (front)", x: col(achieved, a), y: col(achieved, b), z: col(achieved, c),
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
-    marker: frontMarker(front, 5, 0.5), meta: "front",
+    marker: frontMarker(front, 5, 0.5, { webgl: true }), meta: "front",
   }];
   if (query) {
     const ends = query.achieved_return ? [query.desired_return, query.achieved_return] : [query.desired_return];
@@ -273,7 +284,7 @@ export function scatterMatrix(front, { query = null, uirevision } = {}) {
     type: "splom", name: "What the policy learned (front)", dimensions: dimensions(achieved), meta: "front",
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
     showupperhalf: false, diagonal: { visible: false },
-    marker: frontMarker(front, 9, 1),
+    marker: frontMarker(front, 9, 1, { webgl: true }),
   }];
   if (query) {
     data.push({

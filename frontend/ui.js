@@ -207,6 +207,27 @@ export function setServerStatus(kind, text, title = "") {
   node.title = title || text;
 }
 
+/** The server cannot be reached: one banner (the same the health check shows), the header offline. */
+export function serverUnreachable(text = SERVER_DOWN_TEXT, actions = []) {
+  socketDown = true;
+  serverState = { ok: false, health: null, error: null };
+  setServerStatus("error", "Server offline", "The server cannot be reached");
+  banner.show("server-down", "error", text, actions);
+  clearTimeout(healthTimer);
+  healthTimer = setTimeout(pollHealth, 3_000);
+}
+
+/** The page's socket is back: ask the server's health now instead of at the next poll. */
+export function checkHealthNow() {
+  socketDown = false;
+  pollHealth();
+}
+
+// While the page's rollout socket is reconnecting, a health answer alone does not make it online.
+let socketDown = false;
+
+const SERVER_DOWN_TEXT = "The server cannot be reached. The page keeps trying and picks up where it left off once it is back.";
+
 async function pollHealth() {
   clearTimeout(healthTimer);
   try {
@@ -214,12 +235,18 @@ async function pollHealth() {
     serverState = { ok: true, health };
     const slots = `${health.rollouts.active}/${health.rollouts.capacity} rollout slots in use`;
     showViserLink(health.viser_url);
-    setServerStatus("ok", "Server online", `pcn-explorer ${health.version} · ${slots}`);
-    banner.clear("server-down");
+    if (socketDown) {
+      setServerStatus("warn", "Reconnecting…", "The server answers, and the page is reconnecting its rollout connection");
+    } else {
+      setServerStatus("ok", "Server online", `pcn-explorer ${health.version} · ${slots}`);
+      if ($('#banner [data-key="server-down"].banner-error')) banner.clear("server-down");
+    }
   } catch (error) {
+    const wasDown = serverState.ok === false;
     serverState = { ok: false, health: null, error };
     setServerStatus("error", "Server offline", error.message);
-    banner.show("server-down", "error", "The server cannot be reached. The page keeps trying and picks up where it left off once it is back.");
+    // The socket's own message (with its reconnect countdown) may already say it; keep that one.
+    if (!wasDown || !$('#banner [data-key="server-down"]')) banner.show("server-down", "error", SERVER_DOWN_TEXT);
   }
   for (const listener of healthListeners) listener(serverState);
   healthTimer = setTimeout(pollHealth, serverState.ok ? 10_000 : 3_000);

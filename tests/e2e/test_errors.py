@@ -142,15 +142,16 @@ def test_a_dropped_connection_is_reported_and_the_page_reconnects(page: Any) -> 
     script = ScriptedSocket([drop_mid_episode, reply_episode([-2.0, 3.5])])
     open_with(page, script)
     run_typed(page, [-2.0, 3.9], 2)
-    lost = page.locator('#banner [data-key="rollout"]')
+    lost = page.locator('#banner [data-key="server-down"]')
     lost.wait_for()
-    assert "dropped" in lost.inner_text()
+    assert "dropped during the episode" in lost.inner_text()
     assert page.locator("#episode-status").inner_text() == "Connection lost"
-    # It reconnects by itself, says so, and the episode can be run again from the message.
+    # It reconnects by itself, says so in the same one message, and the episode can be run again.
     page.wait_for_function(
-        "() => document.querySelector('#banner [data-key=\"socket\"]')?.textContent.includes('Reconnected')"
+        "() => document.querySelector('#banner [data-key=\"server-down\"]')?.textContent.includes('Reconnected')"
     )
     assert script.connections == 2
+    assert page.locator("#banner .banner-item").count() == 1
     lost.get_by_role("button", name="Run again").click()
     assert result(page)["achieved_return"] == [-2.0, 3.5]
 

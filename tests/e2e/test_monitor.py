@@ -112,6 +112,8 @@ def test_a_run_started_from_a_preset_can_be_watched_and_stopped(page: Any, serve
     # The trainer starts, reports, and its curves fill in live.
     page.wait_for_function("() => Number(document.getElementById('curve-loss').dataset.points) > 0", timeout=60_000)
     assert page.locator("#run-status").text_content() == "running"
+    page.click("#stop-run")  # asks first: stopping cannot be undone
+    assert "Really stop" in page.locator("#stop-run").inner_text()
     page.click("#stop-run")
     page.wait_for_function("() => document.getElementById('run-status').textContent === 'stopped'", timeout=60_000)
     run = server.get(f"/api/runs/{run_id}")

@@ -284,3 +284,68 @@ def test_dominated_points_are_marked_and_every_page_counts_the_front_alike(
     cell = page.locator(f"#scores tr[data-key='ckpt:{checkpoint}'] td[data-score='cardinality']")
     cell.wait_for()
     assert number(cell.inner_text().replace("★", "").strip()) == len(distinct)
+
+
+# ----------------------------------------------------------------------------- 10. nothing irreversible by surprise
+def test_clearing_the_history_can_be_undone_and_a_link_is_copied(page: Any) -> None:
+    page.context.grant_permissions(["clipboard-read", "clipboard-write"])
+    open_explore(page, f"?checkpoint={CCDST}&return=-3,4.8&horizon=3&seed=2&speed=max")
+    result(page)
+    url = page.url
+    page.locator("#history-body tr button", has_text="Copy link").click()
+    page.wait_for_function("() => document.querySelector('#banner [data-key=\"copied\"]')")
+    assert page.url == url  # it copied, it did not navigate
+    copied = page.evaluate("() => navigator.clipboard.readText()")
+    assert parse_qs(urlsplit(copied).query)["seed"] == ["2"]
+    page.click("#clear-history")
+    assert page.locator("#history-body tr").count() == 0
+    page.locator('#banner [data-key="history"]').get_by_role("button", name="Undo").click()
+    assert page.locator("#history-body tr").count() == 1
+
+
+def test_a_run_pressed_while_offline_does_not_fire_later_and_one_banner_says_so(page: Any) -> None:
+    from server.protocol import HelloMessage, Limits
+
+    hello = HelloMessage(
+        server_version="test", limits=Limits(max_horizon=50, max_rollout_steps=500, max_episodes=100)
+    ).model_dump_json()
+    connections: list[Any] = []
+    starts: list[str] = []
+
+    def serve(socket: Any) -> None:
+        connections.append(socket)
+        socket.on_message(lambda text: starts.append(str(text)))
+        if len(connections) == 1:
+            socket.send(hello)
+            socket.close()  # the server goes away...
+        elif len(connections) <= 3:
+            socket.close()  # ...and is not back at the first retries (0.5 s, then 1 s, then 2 s)
+        else:
+            socket.send(hello)
+
+    page.route_web_socket("**/ws/rollout*", serve)
+    open_explore(page)
+    # The header says offline at once (not at its next health poll), and one banner says why.
+    page.wait_for_function("() => document.getElementById('server-status').dataset.kind === 'error'", timeout=3000)
+    page.click("#run-button")
+    assert "Not connected" in page.locator("#banner").inner_text()
+    assert page.locator('#banner [data-key="server-down"]').count() == 1
+    assert page.locator("#banner .banner-item").count() == 2  # the server is away; the Run did not start
+    # The socket comes back: the Run pressed while offline must not fire by itself.
+    page.wait_for_function(
+        "() => document.querySelector('#banner [data-key=\"server-down\"]')?.textContent.includes('Reconnected')",
+        timeout=10_000,
+    )
+    page.wait_for_timeout(800)
+    assert len(connections) == 4
+    assert not [s for s in starts if '"start"' in s]
+    assert page.locator("#banner .banner-item").count() == 1  # the "not connected" note went with the outage
+
+
+def test_a_run_budget_above_the_servers_limit_is_said_in_words(page: Any) -> None:
+    page.goto("/monitor.html")
+    page.wait_for_function("() => !document.getElementById('preset').disabled")
+    page.fill("#run-steps", "1000000000")
+    page.click("#start-run")
+    text = page.locator("#run-steps-error").inner_text()
+    assert "at most 100,000,000" in text and "body." not in text
