@@ -160,6 +160,10 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
     overrides.pop("env_id", None)
     overrides.update(config_flag_values(args), seed=args.seed)
     try:
+        # before anything is recorded: an unknown id is one line naming close matches
+        from agent.envs import require_registered_env_id
+
+        require_registered_env_id(args.env)
         return preset_config(args.env, **overrides)
     except (TypeError, ValueError) as exc:
         raise CLIError(str(exc)) from None

@@ -461,6 +461,13 @@ def run_compare(args: argparse.Namespace) -> int:
         raise CLIError(f"unknown algorithms {unknown}; choose from {ALGORITHMS}")
     if args.steps < 1:
         raise CLIError("--steps must be positive")
+    for env_id in args.envs:
+        try:
+            envs.require_registered_env_id(env_id)  # one line naming close matches, before any run
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+        if env_id not in envs.REF_POINTS:
+            raise CLIError(f"{env_id}: no documented reference point, so no comparable hypervolume")
     jobs = [(a, e, s) for e in args.envs for a in args.algorithms for s in args.seeds if supported(a, e)]
     todo = [job for job in jobs if args.force or not result_path(args.out, *job).exists()]
     sys.stdout.write(f"{len(jobs)} results wanted, {len(jobs) - len(todo)} present, {len(todo)} to run\n")

@@ -53,10 +53,12 @@ class PCNConfig:
     gamma: float = 1.0
     """Discount of the returns-to-go the model is conditioned on."""
     max_return: list[float] | None = None
-    """Per-objective upper bound of desired returns (None: 100 for every objective)."""
+    """Per-objective upper bound of desired returns (None: the best return the environment's reward
+    space and time limit allow, see agent/envs/mo_gym.py; an error where they are unbounded)."""
     scaling_factor: list[float] | None = None
     """Per-objective multiplier of the desired return, then of the horizon (length reward_dim + 1).
-    None: 0.1 everywhere."""
+    None: one over the largest return magnitude the reward space allows, and one over the time limit
+    (an error where they are unbounded)."""
     horizon_decrement: float = 2.0
     """How much shorter than the chosen episode the next command's horizon is."""
     command_per_episode: bool = True
@@ -136,7 +138,8 @@ class PCNConfig:
     num_eval_weights: int = 50
     """Equally spaced weights for the expected-utility indicator."""
     ref_point: list[float] | None = None
-    """Hypervolume reference point (None: the environment's documented one)."""
+    """Hypervolume reference point (None: the environment's documented one, else one below the worst
+    return its reward space allows; an error where that is unbounded)."""
     torch_threads: int = 1
     """Torch intra-op threads; one is fastest for these small networks."""
 
@@ -292,6 +295,57 @@ PRESETS: dict[str, dict[str, Any]] = {
 # The stochastic originals train with the same settings as their deterministic variants.
 PRESETS["mo-lunar-lander-continuous-v3"] = PRESETS["mo-lunar-lander-continuous-deterministic-v0"]
 PRESETS["mo-mountaincarcontinuous-v0"] = PRESETS["mo-mountaincarcontinuous-deterministic-v0"]
+
+# The original PCN's benchmarks (discrete actions), with mo-gymnasium's true fronts (agent.envs.known_front).
+PRESETS["deep-sea-treasure-v0"] = {
+    "total_timesteps": 30_000,  # learns the whole true front in about 25 s here
+    "max_return": [24.0, -1.0],  # the best treasure is 23.7; every step costs 1
+    "scaling_factor": [0.1, 0.1, 0.01],  # treasures up to 23.7, times and horizons up to 100
+    "eval_every": 5_000,
+}
+PRESETS["minecart-v0"] = {
+    "total_timesteps": 200_000,
+    "max_return": [1.5, 1.5, 0.0],  # a cart holds 1.5 of ore; fuel is only spent
+    # morl-baselines' Minecart example's factors for the ore and fuel; horizons reach 1,000 steps,
+    # so 0.01 keeps the scaled horizon near 1 where its 0.1 would saturate the sigmoid embedding.
+    "scaling_factor": [1.0, 1.0, 0.1, 0.01],
+    "max_buffer_size": 200,
+    "eval_every": 20_000,
+}
+PRESETS["minecart-deterministic-v0"] = PRESETS["minecart-v0"]
+
+# mo-gymnasium's MuJoCo tasks (the `mujoco` extra), 1,000-step limit, action bounds [-1, 1]. Untuned:
+# sizes as for the lander (long episodes), morl-baselines PCN's Gaussian noise of 0.1, and scaling that
+# maps returns of a few hundred and horizons up to 1,000 near 1.
+_MUJOCO_PRESET: dict[str, Any] = {
+    "total_timesteps": 200_000,
+    "hidden_dim": 256,
+    "num_er_episodes": 20,
+    "num_step_episodes": 10,
+    "num_model_updates": 100,
+    "max_buffer_size": 600,
+    "noise_strategy": "gaussian",
+    "noise_start": 0.1,
+    "sample_by": "step",  # a 1,000-step run weighs more than a 20-step fall
+    "eval_every": 20_000,
+    "eval_max_points": 20,
+}
+PRESETS["mo-hopper-v5"] = {
+    **_MUJOCO_PRESET,
+    # forward velocity, jump height and control cost, each with hopper's +1 a step for staying up
+    "max_return": [4000.0, 2000.0, 1000.0],
+    "scaling_factor": [0.01, 0.01, 0.01, 0.001],
+}
+PRESETS["mo-halfcheetah-v5"] = {
+    **_MUJOCO_PRESET,
+    "max_return": [10000.0, 0.0],  # forward velocity; control cost is never positive
+    "scaling_factor": [0.01, 0.001, 0.001],
+}
+PRESETS["mo-swimmer-v5"] = {
+    **_MUJOCO_PRESET,
+    "max_return": [1000.0, 0.0],
+    "scaling_factor": [0.05, 0.01, 0.001],
+}
 
 
 def preset_config(env_id: str, **overrides: Any) -> PCNConfig:

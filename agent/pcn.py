@@ -63,7 +63,8 @@ class TrainResult:
 
 
 def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, render_mode: str | None = None) -> gym.Env:
-    """A Gymnasium environment by id (the thesis environments are registered by `agent.envs`)."""
+    """A Gymnasium environment by id: this project's, mo-gymnasium's or Gymnasium's own (no `module:` ids)."""
+    envs.require_registered_env_id(env_id)  # registers mo-gymnasium's ids; one line naming close matches
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -121,12 +122,18 @@ class PCNTrainer:
             raise ValueError("tanh_output needs finite action bounds")
 
         d = self.reward_dim
-        self.max_return = np.array(config.max_return or [100.0] * d, dtype=np.float32)
-        scaling = np.array(config.scaling_factor or [0.1] * (d + 1), dtype=np.float32)
-        ref = config.ref_point if config.ref_point is not None else envs.REF_POINTS.get(config.env_id)
-        if ref is None:
-            raise ValueError(f"no documented reference point for {config.env_id}; pass ref_point")
-        self.ref_point = np.asarray(ref, dtype=np.float64)
+        # Unset values come from the environment: documented, else derived from its reward space.
+        defaults = envs.return_defaults(config.env_id, env)
+        chosen = {}
+        for name in ("max_return", "scaling_factor", "ref_point"):
+            value = getattr(config, name)
+            value = getattr(defaults, name) if value is None else value
+            if value is None:
+                raise ValueError(envs.missing_value_message(config.env_id, name))
+            chosen[name] = value
+        self.max_return = np.asarray(chosen["max_return"], dtype=np.float32)
+        scaling = np.asarray(chosen["scaling_factor"], dtype=np.float32)
+        self.ref_point = np.asarray(chosen["ref_point"], dtype=np.float64)
         for name, values, size in (
             ("max_return", self.max_return, d),
             ("scaling_factor", scaling, d + 1),

@@ -17,18 +17,32 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
 import numpy as np
 
 from agent.envs.front import CCDST_REF_POINT, CCDST_TRUE_HYPERVOLUME, ccdst_true_front
+from agent.envs.mo_gym import (
+    DEEP_SEA_TREASURE_ID,
+    MINECART_DETERMINISTIC_ID,
+    MINECART_ID,
+    mo_gym_known_front,
+    return_bounds,
+)
 
 CCDST_ID = "ccdst-v0"
 LUNAR_LANDER_DETERMINISTIC_ID = "mo-lunar-lander-continuous-deterministic-v0"
 MOUNTAIN_CAR_DETERMINISTIC_ID = "mo-mountaincarcontinuous-deterministic-v0"
 LUNAR_LANDER_ID = "mo-lunar-lander-continuous-v3"
 MOUNTAIN_CAR_ID = "mo-mountaincarcontinuous-v0"
+HOPPER_ID = "mo-hopper-v5"
+HALF_CHEETAH_ID = "mo-halfcheetah-v5"
+SWIMMER_ID = "mo-swimmer-v5"
+#: mo-gymnasium's MuJoCo tasks with presets; they need the `mujoco` extra (pcn-explorer[mujoco]).
+MUJOCO_IDS: tuple[str, ...] = (HOPPER_ID, HALF_CHEETAH_ID, SWIMMER_ID)
 
 #: The environments this package registers.
 ENV_IDS: tuple[str, ...] = (CCDST_ID, LUNAR_LANDER_DETERMINISTIC_ID, MOUNTAIN_CAR_DETERMINISTIC_ID)
@@ -64,6 +78,11 @@ def register_envs() -> None:
 
 
 register_envs()
+
+# MuJoCo picks its OpenGL backend from MUJOCO_GL when gymnasium's renderer first imports it. Without a
+# display glfw opens no window and osmesa fails here, so headless frames default to EGL.
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
 
 
 def _register_known_envs() -> None:
@@ -168,32 +187,91 @@ REF_POINTS: dict[str, np.ndarray] = {
     LUNAR_LANDER_ID: _frozen([-101.0, -1001.0, -101.0, -101.0]),
     MOUNTAIN_CAR_DETERMINISTIC_ID: _frozen([-1000.0, -1000.0]),
     MOUNTAIN_CAR_ID: _frozen([-1000.0, -1000.0]),
+    # The original PCN's benchmarks, with the points its paper and morl-baselines' examples use:
+    # (treasure, time) and (ore 1, ore 2, fuel).
+    DEEP_SEA_TREASURE_ID: _frozen([0.0, -50.0]),
+    MINECART_ID: _frozen([0.0, 0.0, -200.0]),
+    MINECART_DETERMINISTIC_ID: _frozen([0.0, 0.0, -200.0]),
+    # MuJoCo (1,000-step limit): -100 on velocity and height, as morl-baselines' MuJoCo examples use,
+    # and the exact worst return on a control-cost objective: minus the squared action bounds (1 per
+    # actuator) summed over 1,000 steps; hopper's cost carries its +1 survival bonus, so at worst -2
+    # a step.
+    HOPPER_ID: _frozen([-100.0, -100.0, -2000.0]),
+    HALF_CHEETAH_ID: _frozen([-100.0, -6000.0]),
+    SWIMMER_ID: _frozen([-100.0, -2000.0]),
 }
 
 
 def known_front(env_id: str) -> np.ndarray | None:
     """The true Pareto front of ``env_id`` as (n, objectives), or None where it is not known.
 
-    Only CCDST's front is known exactly (derived in ``agent.envs.front``); IGD and additive epsilon
-    need it, hypervolume does not.
+    CCDST's front is derived in ``agent.envs.front``; Deep Sea Treasure's and Minecart's come from
+    mo-gymnasium's ``pareto_front`` (``agent.envs.mo_gym``). IGD, additive epsilon and the
+    hypervolume ratio need it, hypervolume does not.
     """
     if env_id == CCDST_ID:
         return ccdst_true_front()
-    return None
+    front = mo_gym_known_front(env_id)
+    return None if front is None else front.copy()
+
+
+@dataclass(frozen=True)
+class ReturnDefaults:
+    """What a run on an environment uses when the config leaves ref_point, max_return or
+    scaling_factor unset: the documented value, else the one derived from the reward space
+    (``agent.envs.mo_gym``), else None (the caller must ask for the flag)."""
+
+    ref_point: np.ndarray | None
+    max_return: np.ndarray | None
+    scaling_factor: np.ndarray | None
+
+
+#: The flag of `pcn train` that sets each value a run needs.
+RETURN_DEFAULT_FLAGS = {"ref_point": "--ref-point", "max_return": "--max-return", "scaling_factor": "--scaling-factor"}
+
+
+def return_defaults(env_id: str, env: gymnasium.Env) -> ReturnDefaults:
+    """The reference point, max return and scaling factor `env` implies (see ``agent.envs.mo_gym``)."""
+    bounds = return_bounds(env)
+    documented = REF_POINTS.get(env_id)
+    return ReturnDefaults(
+        ref_point=documented.copy() if documented is not None else (bounds.ref_point() if bounds else None),
+        max_return=bounds.max_return() if bounds else None,
+        scaling_factor=bounds.scaling_factor() if bounds else None,
+    )
+
+
+def missing_value_message(env_id: str, name: str) -> str:
+    """One line saying which flag to pass where a value cannot be derived for `env_id`."""
+    return (
+        f"{env_id}: cannot derive {name} (its reward space or time limit is unbounded); "
+        f"pass {RETURN_DEFAULT_FLAGS[name]}"
+    )
 
 
 __all__ = [
     "CCDST_ID",
     "CCDST_REF_POINT",
     "CCDST_TRUE_HYPERVOLUME",
+    "DEEP_SEA_TREASURE_ID",
     "ENV_IDS",
+    "HALF_CHEETAH_ID",
+    "HOPPER_ID",
     "LUNAR_LANDER_DETERMINISTIC_ID",
     "LUNAR_LANDER_ID",
+    "MINECART_DETERMINISTIC_ID",
+    "MINECART_ID",
     "MOUNTAIN_CAR_DETERMINISTIC_ID",
     "MOUNTAIN_CAR_ID",
+    "MUJOCO_IDS",
     "REF_POINTS",
+    "RETURN_DEFAULT_FLAGS",
+    "SWIMMER_ID",
+    "ReturnDefaults",
     "known_front",
+    "missing_value_message",
     "register_envs",
     "require_registered_env_id",
     "require_safe_env_kwargs",
+    "return_defaults",
 ]

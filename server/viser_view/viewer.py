@@ -113,11 +113,12 @@ class ObservationRecorder(gym.Wrapper):
 
 def _time_limit(env_id: str) -> int | None:
     """The registered episode limit of `env_id`, if it has one and the id is registered."""
-    import agent.envs  # noqa: F401  (registers the thesis environments)
+    import agent.envs
 
     try:
+        agent.envs.require_registered_env_id(env_id)  # registers mo-gymnasium's ids too
         return gym.spec(env_id).max_episode_steps
-    except gym.error.Error:  # an id only mo_gymnasium's own import registers, say
+    except (ValueError, gym.error.Error):  # not a registered id
         return None
 
 
