@@ -26,7 +26,7 @@ demo: setup
 	$(BIN)/pcn serve --host 127.0.0.1 --port $(PORT) --checkpoints checkpoints --store $(STORE)
 
 $(TEST_STAMP): $(STAMP) pyproject.toml
-	$(BIN)/python -m pip install --quiet -e '.[test,sweep]'
+	$(BIN)/python -m pip install --quiet -e '.[test,sweep,mujoco]'
 	@touch $@
 
 ## chromium: Debian's Chromium for the browser tests (Playwright's own download does not work here)
