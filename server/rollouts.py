@@ -27,7 +27,7 @@ import torch
 
 from agent.checkpoint import Checkpoint
 from agent.command import Command
-from agent.rollout import rollout
+from agent.evaluation import run_episode
 from server.protocol import StartMessage
 from server.streaming import FrameOptions, MessageChannel, stream_rollout
 
@@ -120,21 +120,15 @@ class RolloutRunner:
 def run_episodes(
     checkpoint: Checkpoint, command: Command, seed: int | None, count: int, max_steps: int
 ) -> list[EpisodeResult]:
+    """`count` whole episodes through the evaluator `pcn eval` uses, seeds seed, seed + 1, ..."""
     env = checkpoint.make_env()
     results = []
     try:
         for k in range(count):
             episode_seed = None if seed is None else seed + k
-            achieved, length = np.zeros(checkpoint.policy.reward_dim), 0
-            for record in rollout(
-                checkpoint.policy,
-                env,
-                command.desired_return,
-                command.desired_horizon,
-                seed=episode_seed,
-                max_steps=max_steps,
-            ):
-                achieved, length = record.accrued_return, record.t + 1
+            achieved, length = run_episode(
+                checkpoint.policy, env, command.desired_return, command.desired_horizon, episode_seed, max_steps
+            )
             results.append(EpisodeResult(episode_seed, achieved, length))
     finally:
         env.close()
