@@ -63,8 +63,8 @@ export const PROTOCOL = {
       "frame_fps": {
         "anyOf": [
           {
-            "exclusiveMinimum": 0,
             "maximum": 1000.0,
+            "minimum": 0.1,
             "type": "number"
           },
           {
@@ -77,8 +77,8 @@ export const PROTOCOL = {
       "fps": {
         "anyOf": [
           {
-            "exclusiveMinimum": 0,
             "maximum": 10000.0,
+            "minimum": 1.0,
             "type": "number"
           },
           {
@@ -343,6 +343,21 @@ export const PROTOCOL = {
       "max_fps": {
         "default": 10000.0,
         "description": "largest fps (pace)",
+        "type": "number"
+      },
+      "min_fps": {
+        "default": 1.0,
+        "description": "smallest fps (pace)",
+        "type": "number"
+      },
+      "min_frame_fps": {
+        "default": 0.1,
+        "description": "smallest frame_fps",
+        "type": "number"
+      },
+      "max_rollout_seconds": {
+        "default": 300.0,
+        "description": "wall-clock seconds after which a streamed rollout is truncated",
         "type": "number"
       }
     }

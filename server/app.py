@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -31,9 +32,37 @@ from server.settings import Settings
 logger = logging.getLogger(__name__)
 
 MAX_BODY_BYTES = 1024 * 1024
+_TOKEN_IN_QUERY = re.compile(r"([?&]token=)[^&\s\"']*", re.IGNORECASE)
+# uvicorn logs each request's path with its query string: HTTP requests on "uvicorn.access",
+# websocket handshakes ("WebSocket /ws/rollout?token=..." [accepted]) on "uvicorn.error".
+_REQUEST_LOGGERS = ("uvicorn.access", "uvicorn.error")
 _NO_DASHBOARD = """<!doctype html><meta charset="utf-8"><title>pcn-explorer</title>
 <h1>pcn-explorer</h1><p>The dashboard's files are not in the frontend folder. The API is up:
 see <a href="/docs">/docs</a>.</p>"""
+
+
+class RedactTokens(logging.Filter):
+    """Replaces the value of every `token=` query parameter in a log record with `[redacted]`:
+    the websocket's token travels in its URL, which the access log would otherwise keep."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.args, tuple):
+            record.args = tuple(_redact(arg) if isinstance(arg, str) else arg for arg in record.args)
+        if isinstance(record.msg, str):
+            record.msg = _redact(record.msg)
+        return True
+
+
+def _redact(text: str) -> str:
+    return _TOKEN_IN_QUERY.sub(r"\1[redacted]", text)
+
+
+def install_token_redaction() -> None:
+    """Add RedactTokens to uvicorn's request loggers (once)."""
+    for name in _REQUEST_LOGGERS:
+        request_logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in request_logger.filters):
+            request_logger.addFilter(RedactTokens())
 
 
 def plotly_js_path() -> Path | None:
@@ -68,6 +97,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """The app for `settings` (defaults: loopback, ./checkpoints, the default run store)."""
     settings = settings or Settings()
     settings.check_binding()
+    install_token_redaction()
     torch.set_num_threads(settings.torch_threads)
     services = Services.from_settings(settings)
 

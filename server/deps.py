@@ -64,14 +64,46 @@ def token_matches(settings: Settings, presented: str | None) -> bool:
     return hmac.compare_digest(presented.encode(), settings.token.get_secret_value().encode())
 
 
-def origin_allowed(settings: Settings, origin: str | None) -> bool:
-    """False for a browser request from a page on another host (cross-site request forgery): a
-    page on any website can make the browser POST to 127.0.0.1 or open a websocket to it."""
-    hosts = settings.trusted_hosts
-    if origin is None or "*" in hosts:
+_DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
+
+
+def _host_and_port(netloc: str, scheme: str) -> tuple[str, int | None] | None:
+    """(lower-case host name, port with the scheme's default filled in) of a `host[:port]`; None if malformed."""
+    try:
+        parts = urlsplit(f"{scheme}://{netloc}")
+        port = parts.port
+    except ValueError:
+        return None
+    if parts.hostname is None:
+        return None
+    return parts.hostname.lower(), port if port is not None else _DEFAULT_PORTS.get(scheme)
+
+
+def origin_allowed(settings: Settings, origin: str | None, host: str | None = None, scheme: str = "http") -> bool:
+    """False for a browser request from a page of another origin (cross-site request forgery): a
+    page on any website, or another server on this machine (another port), can make the browser
+    POST to 127.0.0.1 or open a websocket to it.
+
+    A request without Origin (not a browser's cross-site request) is allowed. Otherwise the Origin's
+    scheme-qualified host and port must be the request's own Host (the same origin: the port
+    counts, and `scheme`, the request's, decides the Host's default port), and its host name one of
+    the trusted hosts (unless any host is trusted)."""
+    if origin is None:
         return True
-    hostname = urlsplit(origin).hostname
-    return hostname is not None and (hostname in hosts or f"[{hostname}]" in hosts)
+    try:
+        parts = urlsplit(origin)
+    except ValueError:
+        return False
+    if parts.scheme not in ("http", "https") or parts.path not in ("", "/"):
+        return False  # "null" (a sandboxed or file:// page) included
+    origin_host = _host_and_port(parts.netloc, parts.scheme)
+    if origin_host is None:
+        return False
+    hosts = settings.trusted_hosts
+    name = origin_host[0]
+    if "*" not in hosts and name not in hosts and f"[{name}]" not in hosts:
+        return False
+    return host is None or origin_host == _host_and_port(host, scheme)
 
 
 def require_token(
@@ -80,7 +112,7 @@ def require_token(
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
     """Mutating endpoints: same-site, and `Authorization: Bearer <token>` when the server has a token."""
-    if not origin_allowed(settings, request.headers.get("origin")):
+    if not origin_allowed(settings, request.headers.get("origin"), request.headers.get("host"), request.url.scheme):
         raise HTTPException(403, "cross-site request refused (Origin is not this server)")
     if not token_matches(settings, None if credentials is None else credentials.credentials):
         raise HTTPException(401, "missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})

@@ -64,6 +64,11 @@ DoneReason = Literal["terminated", "truncated", "stopped"]
 MAX_FRAME_EVERY = 10_000
 MAX_FRAME_FPS = 1000.0
 MAX_FPS = 10_000.0
+# Lower bounds on the pace: a start at fps 0.001 held a rollout slot for 1,000 s a step, and fps
+# 1e-300 overflowed the pacer's wait. The server's wall-clock limit (`limits.max_rollout_seconds`)
+# bounds what is left.
+MIN_FRAME_FPS = 0.1
+MIN_FPS = 1.0
 
 
 class _Message(BaseModel):
@@ -82,11 +87,11 @@ class StartMessage(_Message):
     frames: bool = Field(default=False, description="send JPEG frames of the env's render")
     frame_every: int = Field(default=1, ge=1, le=MAX_FRAME_EVERY, description="send a frame every n-th step")
     frame_fps: float | None = Field(
-        default=None, gt=0, le=MAX_FRAME_FPS, description="at most this many frames a second"
+        default=None, ge=MIN_FRAME_FPS, le=MAX_FRAME_FPS, description="at most this many frames a second"
     )
     fps: float | None = Field(
         default=None,
-        gt=0,
+        ge=MIN_FPS,
         le=MAX_FPS,
         description="pace the stream at most this many steps a second (null: as fast as the environment runs)",
     )
@@ -119,6 +124,11 @@ class Limits(_Message):
     max_frame_every: int = Field(default=MAX_FRAME_EVERY, description="largest frame_every")
     max_frame_fps: float = Field(default=MAX_FRAME_FPS, description="largest frame_fps")
     max_fps: float = Field(default=MAX_FPS, description="largest fps (pace)")
+    min_fps: float = Field(default=MIN_FPS, description="smallest fps (pace)")
+    min_frame_fps: float = Field(default=MIN_FRAME_FPS, description="smallest frame_fps")
+    max_rollout_seconds: float = Field(
+        default=300.0, description="wall-clock seconds after which a streamed rollout is truncated"
+    )
 
 
 class HelloMessage(_Message):

@@ -57,7 +57,13 @@ class Settings(BaseModel):
     max_horizon: int = Field(default=2000, ge=1)
     """Largest desired horizon a command may ask for."""
     max_rollout_steps: int = Field(default=5000, ge=1)
-    """Environment steps after which a rollout is truncated, so no client holds a slot forever."""
+    """Environment steps after which a rollout is truncated."""
+    max_rollout_seconds: float = Field(default=300.0, gt=0, le=86_400)
+    """Wall-clock seconds after which a streamed rollout is truncated (reason "truncated"), however
+    slowly it is paced: with the send timeout, what keeps any client from holding a slot forever."""
+    send_timeout_seconds: float = Field(default=10.0, gt=0, le=3600)
+    """A websocket client that has not taken a message within this long is dropped and its
+    rollout stopped (a client that never reads would otherwise hold its slot)."""
     max_episodes: int = Field(default=100, ge=1)
     """Most episodes one one-shot rollout request may run."""
     max_training_runs: int = Field(default=2, ge=0)

@@ -3,7 +3,8 @@
 `stream_rollout` runs in a rollout thread (see server/rollouts.py). It drives
 `agent.rollout.rollout`, batches the steps into `steps` messages (and, when due, renders a JPEG
 `frame`), and hands the serialised text to a `MessageChannel`, which the connection's event-loop
-task drains into the socket. The thread checks for a stop after every environment step.
+task drains into the socket. The thread checks for a stop after every environment step; a
+`RolloutStop` timed out by the server's wall-clock limit ends the episode as "truncated".
 """
 
 from __future__ import annotations
@@ -112,6 +113,21 @@ class MessageChannel:
 def _wake(waiter: asyncio.Future[None]) -> None:
     if not waiter.done():
         waiter.set_result(None)
+
+
+class RolloutStop(threading.Event):
+    """A rollout's stop request. `time_out()` is the server's wall-clock limit asking: the episode
+    then ends with reason "truncated" (a limit reached), not "stopped" (the client's request)."""
+
+    timed_out = False
+
+    def time_out(self) -> None:
+        self.timed_out = True
+        self.set()
+
+
+def _stop_reason(stop: threading.Event) -> DoneReason:
+    return "truncated" if getattr(stop, "timed_out", False) else "stopped"
 
 
 class _FrameSchedule:
@@ -308,7 +324,7 @@ def _stream_steps(
                 return achieved, length, "stopped"
             if pacer.wait(stop):
                 send_pending()
-                return achieved, length, "stopped"
+                return achieved, length, _stop_reason(stop)
     finally:
         steps.close()
         env.close()

@@ -65,7 +65,9 @@ async def rollout_socket(
     """The streamed rollout protocol of server/protocol.py (`?token=` when the server has one)."""
     await websocket.accept()
     settings = services.settings
-    if not origin_allowed(settings, websocket.headers.get("origin")) or not token_matches(settings, token):
+    headers = websocket.headers
+    same_origin = origin_allowed(settings, headers.get("origin"), headers.get("host"), websocket.url.scheme)
+    if not same_origin or not token_matches(settings, token):
         error = ErrorMessage(
             code="unauthorized", message="missing or wrong token (pass ?token=...), or a page on another site"
         )

@@ -139,7 +139,7 @@ def test_frame_rate_is_the_clients_choice(make_client: AppFactory) -> None:
         last_t = messages[-1]["length"] - 1
         assert [f["t"] for f in _frames(messages)] == sorted({*range(0, last_t + 1, 2), last_t})
         assert (_frames(messages)[0]["width"], _frames(messages)[0]["height"]) == (100, 100)
-        ws.send_text(start(frames=True, frame_fps=0.001))  # one frame per 1000 s: the first and the last
+        ws.send_text(start(frames=True, frame_fps=0.1))  # one frame per 10 s: the first and the last
         assert [f["t"] for f in _frames(receive_until(ws, "done"))] == [0, last_t]
         ws.send_text(start(frames=False))
         assert _frames(receive_until(ws, "done")) == []

@@ -104,3 +104,222 @@ def test_the_listing_restores_a_checkpoint_whose_save_was_cut_short(
     listing = client.get("/api/checkpoints").json()
     assert [(item["id"], item["status"]) for item in listing] == [(CCDST, "ok")]
     assert sorted(p.name for p in checkpoints_copy.iterdir()) == [CCDST]
+
+
+# ----------------------------------------------------------------------------- a live server
+import base64  # noqa: E402
+import logging  # noqa: E402
+import os  # noqa: E402
+import socket  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
+from typing import Any  # noqa: E402
+
+from server_helpers import LANDER, Trained  # noqa: E402
+
+from server.app import create_app  # noqa: E402
+from server.settings import Settings  # noqa: E402
+
+LiveServer = Callable[..., str]
+"""live_server(**settings overrides) -> "127.0.0.1:<port>" of a uvicorn server in a thread."""
+
+
+@pytest.fixture
+def live_server(trained: Trained, tmp_path: Path) -> Iterator[LiveServer]:
+    import uvicorn
+
+    running: list[tuple[Any, threading.Thread]] = []
+
+    def start(**overrides: Any) -> str:
+        values: dict[str, Any] = {
+            "checkpoints_dir": trained.checkpoints_dir,
+            "store_path": trained.store_path,
+            "frontend_dir": tmp_path / "no-frontend",
+            "baselines_dir": None,
+            **overrides,
+        }
+        settings = Settings(**values)
+        listener = socket.socket()
+        listener.bind(("127.0.0.1", 0))
+        # log_config None: uvicorn's loggers propagate to the root, where caplog sees them
+        config = uvicorn.Config(create_app(settings), log_config=None, ws_per_message_deflate=False)
+        server = uvicorn.Server(config)
+        thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
+        thread.start()
+        deadline = time.monotonic() + 30
+        while not server.started:
+            assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
+            time.sleep(0.02)
+        running.append((server, thread))
+        return f"127.0.0.1:{listener.getsockname()[1]}"
+
+    yield start
+    for server, thread in running:
+        server.should_exit = True
+        thread.join(30)
+
+
+def _frame(text: str) -> bytes:
+    """One masked client text frame."""
+    payload, mask = text.encode(), os.urandom(4)
+    length = len(payload)
+    size = bytes([0x80 | length]) if length < 126 else bytes([0x80 | 126]) + length.to_bytes(2, "big")
+    header = bytes([0x81]) + size
+    return header + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+def non_reading_client(address: str, start: dict[str, Any], path: str = "/ws/rollout") -> socket.socket:
+    """A websocket client that sends `start` and then never reads (a tiny receive buffer, so the
+    server's sends back up at once)."""
+    host, port = address.split(":")
+    client = socket.socket()
+    client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    client.connect((host, int(port)))
+    key = base64.b64encode(os.urandom(16)).decode()
+    client.sendall(
+        f"GET {path} HTTP/1.1\r\nHost: {address}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode()
+    )
+    response = b""
+    while b"\r\n\r\n" not in response:
+        response += client.recv(1024)
+    assert response.startswith(b"HTTP/1.1 101"), response
+    client.sendall(_frame(json.dumps(start)))
+    return client
+
+
+def _start_message(checkpoint: str = LANDER, **options: Any) -> dict[str, Any]:
+    desired = [0.0, 0.0] if checkpoint == CCDST else [0.0, -100.0, -10.0, -10.0]
+    return {"type": "start", "checkpoint": checkpoint, "desired_return": desired, "desired_horizon": 1000, **options}
+
+
+def _health(address: str) -> dict[str, Any]:
+    import httpx
+
+    return httpx.get(f"http://{address}/api/health", timeout=10).json()  # type: ignore[no-any-return]
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _long_frames_start(seed: int) -> dict[str, Any]:
+    """The bundled mountain car's longest front command, with frames: 600-odd steps and about
+    11 MB of messages at JPEG quality 95, more than the socket buffers hold."""
+    points = json.loads((REPO / "checkpoints" / "mountain-car" / "front.json").read_text())["points"]
+    point = max(points, key=lambda p: p["length"])
+    return {
+        "type": "start",
+        "checkpoint": "mountain-car",
+        "desired_return": point["desired_return"],
+        "desired_horizon": int(point["desired_horizon"]),
+        "frames": True,
+        "seed": seed,
+    }
+
+
+def test_clients_that_never_read_lose_their_slots(live_server: LiveServer) -> None:
+    """Item 3: four websockets that started a rollout and never read held every slot forever.
+    Each is dropped once a send has waited send_timeout_seconds, and its slot freed."""
+    address = live_server(
+        checkpoints_dir=REPO / "checkpoints", jpeg_quality=95, max_concurrent_rollouts=4, send_timeout_seconds=1.0
+    )
+    clients = [non_reading_client(address, _long_frames_start(seed)) for seed in range(4)]
+    try:
+        started = time.monotonic()
+        busy_seen = False
+        while (active := _health(address)["rollouts"]["active"]) or not busy_seen:
+            busy_seen = busy_seen or active == 4
+            assert time.monotonic() - started < 30, f"{active} slots still held after 30 s"
+            time.sleep(0.05)
+        assert busy_seen  # they did hold every slot for a while
+    finally:
+        for client in clients:
+            client.close()
+
+
+def _ws(address: str, token: str | None = None, origin: str | None = None) -> Any:
+    from websockets.sync.client import connect
+
+    path = f"ws://{address}/ws/rollout" + (f"?token={token}" if token else "")
+    return connect(path, origin=origin, open_timeout=10)  # type: ignore[arg-type]
+
+
+def test_a_slowly_paced_rollout_is_truncated_by_the_wall_clock_limit(make_client: AppFactory) -> None:
+    """Item 3: `fps` as low as allowed still frees its slot after max_rollout_seconds."""
+    client = make_client(max_rollout_seconds=1.0)
+    with client.websocket_connect("/ws/rollout") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        started = time.monotonic()
+        ws.send_json(_start_message(fps=1))
+        while (message := ws.receive_json())["type"] != "done":
+            assert message["type"] == "steps", message
+        elapsed = time.monotonic() - started
+    assert message["reason"] == "truncated" and message["length"] <= 3
+    assert 0.9 < elapsed < 5
+    assert client.get("/api/health").json()["rollouts"]["active"] == 0
+
+
+@pytest.mark.parametrize("fps", [0.001, 1e-300, 0.5])
+def test_paces_below_one_step_a_second_are_refused(make_client: AppFactory, fps: float) -> None:
+    """Items 3 and 9: fps 0.001 was valid (a slot held for 1,000 s a step); 1e-300 passed
+    validation and then failed the rollout with an OverflowError."""
+    client = make_client()
+    with client.websocket_connect("/ws/rollout") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        ws.send_json(_start_message(CCDST, fps=fps))
+        error = ws.receive_json()
+        assert error["type"] == "error" and error["code"] == "invalid_message", error
+        assert "fps" in error["message"]
+        ws.send_json(_start_message(CCDST, frames=True, frame_fps=1e-300))
+        error = ws.receive_json()
+        assert error["code"] == "invalid_message" and "frame_fps" in error["message"]
+        ws.send_json(_start_message(CCDST, fps=1000))  # the connection is still usable
+        while ws.receive_json()["type"] != "done":
+            pass
+    assert client.get("/api/health").json()["rollouts"]["active"] == 0
+
+
+# ----------------------------------------------------------------------------- secrets and origins
+def test_the_token_never_reaches_the_log(live_server: LiveServer, caplog: pytest.LogCaptureFixture) -> None:
+    """Item 7: uvicorn logged `/ws/rollout?token=...` for every websocket."""
+    import httpx
+
+    caplog.set_level(logging.INFO, logger="uvicorn")
+    token = "s3cret-token-value"
+    address = live_server(token=token)
+    with _ws(address, token=token) as ws:
+        assert json.loads(ws.recv())["type"] == "hello"
+    with _ws(address, token="wrong-" + token) as ws:
+        assert json.loads(ws.recv())["code"] == "unauthorized"
+    httpx.get(f"http://{address}/api/health?token={token}", timeout=10)
+    time.sleep(0.2)
+    lines = [record.getMessage() for record in caplog.records if record.name.startswith("uvicorn")]
+    assert any("WebSocket /ws/rollout?token=[redacted]" in line for line in lines), lines
+    assert any("/api/health?token=[redacted]" in line for line in lines), lines
+    assert not any(token in line for line in lines), lines
+
+
+def test_the_origin_must_match_the_port(make_client: AppFactory, live_server: LiveServer) -> None:
+    """Item 8: `Origin: http://127.0.0.1:9999` was accepted on POST and on the websocket."""
+    import httpx
+
+    client = make_client()
+    body = {"desired_return": [0, 1], "desired_horizon": 2}
+    url = f"/api/checkpoints/{CCDST}/rollouts"
+    assert client.post(url, json=body, headers={"Origin": "http://testserver:9999"}).status_code == 403
+    assert client.post(url, json=body, headers={"Origin": "https://testserver"}).status_code == 403
+    assert client.post(url, json=body, headers={"Origin": "http://testserver"}).status_code == 200
+    with client.websocket_connect("/ws/rollout", headers={"Origin": "http://testserver:9999"}) as ws:
+        assert ws.receive_json()["code"] == "unauthorized"
+
+    address = live_server()
+    port = address.split(":")[1]
+    other = "http://127.0.0.1:9999" if port != "9999" else "http://127.0.0.1:9998"
+    post = httpx.post(f"http://{address}{url}", json=body, headers={"Origin": other}, timeout=30)
+    assert post.status_code == 403
+    same = httpx.post(f"http://{address}{url}", json=body, headers={"Origin": f"http://{address}"}, timeout=30)
+    assert same.status_code == 200
+    with _ws(address, origin=other) as ws:
+        assert json.loads(ws.recv())["code"] == "unauthorized"
+    with _ws(address, origin=f"http://{address}") as ws:
+        assert json.loads(ws.recv())["type"] == "hello"
+
