@@ -7,7 +7,7 @@ STORE  ?= runs/store.sqlite
 STAMP  := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: setup demo test test-fast lint format protocol bench bench-server report screenshots clean chromium
+.PHONY: setup demo test test-fast lint format protocol bench bench-server report screenshots clean chromium axe
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11" >&2; exit 1; }
@@ -15,7 +15,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e '.[mujoco]'
 	@touch $@
 
 ## setup: create .venv and install the project (idempotent)
@@ -39,8 +39,18 @@ chromium:
 		echo "error: the browser tests need Chromium. Run: sudo apt-get install chromium" >&2; exit 1; \
 	fi
 
-## test: install what the tests need (Chromium included) and run the whole suite
-test: $(TEST_STAMP) chromium
+## axe: axe-core (npm, pinned in tests/e2e/package-lock.json) for the browser tests' accessibility scan
+AXE := tests/e2e/node_modules/axe-core/axe.min.js
+$(AXE): tests/e2e/package.json tests/e2e/package-lock.json
+	@command -v npm >/dev/null 2>&1 || { \
+		if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq npm >/dev/null; \
+		else echo "error: the accessibility scan needs npm. Run: sudo apt-get install npm" >&2; exit 1; fi; }
+	npm ci --prefix tests/e2e --no-audit --no-fund --silent
+	@touch $@
+axe: $(AXE)
+
+## test: install what the tests need (Chromium and axe-core included) and run the whole suite
+test: $(TEST_STAMP) chromium $(AXE)
 	$(BIN)/python -m pytest
 
 ## test-fast: the suite without browser and slow tests
@@ -74,7 +84,7 @@ report: $(TEST_STAMP)
 	$(BIN)/python bench/report.py
 
 ## screenshots: re-take the dashboard screenshots in docs/screenshots/ (runs the browser tests)
-screenshots: $(TEST_STAMP) chromium
+screenshots: $(TEST_STAMP) chromium $(AXE)
 	PCN_E2E_SCREENSHOTS=docs/screenshots $(BIN)/python -m pytest -m e2e
 
 clean:

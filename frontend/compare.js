@@ -107,11 +107,18 @@ function sources() {
 
 function renderSources() {
   const all = sources();
-  const group = (kind, title) => {
-    const items = all.filter((s) => s.kind === kind);
+  const group = (kind, title, items = all.filter((s) => s.kind === kind)) => {
     if (!items.length) return [];
+    const toggle = (on) => {
+      for (const s of items) on ? state.chosen.add(s.key) : state.chosen.delete(s.key);
+      renderSources();
+      render();
+    };
+    const actions = items.length > 2
+      ? el("span", { class: "group-actions" }, el("button", { class: "btn btn-small btn-ghost", type: "button", onclick: () => toggle(true) }, "all"), el("button", { class: "btn btn-small btn-ghost", type: "button", onclick: () => toggle(false) }, "none"))
+      : null;
     return [
-      el("p", { class: "group-title" }, title),
+      el("p", { class: "group-title" }, title, actions),
       el(
         "div",
         { class: "choice-list" },
@@ -128,16 +135,24 @@ function renderSources() {
               },
             }),
             el("span", { class: "swatch", style: `background:${s.color}` }),
-            el("span", { class: s.kind === "checkpoint" ? "mono" : "" }, s.label),
-            el("span", { class: "choice-sub" }, s.sub),
+            // In an algorithm's group its name is the group's title: the seed says which.
+            el("span", { class: s.kind === "checkpoint" ? "mono" : "" }, s.kind === "baseline" ? (s.label.match(/seed \d+/)?.[0] ?? s.label) : s.label),
+            s.kind === "checkpoint" ? el("span", { class: "choice-sub" }, s.sub) : null,
           ),
         ),
       ),
     ];
   };
+  // Baselines come one group per algorithm (its seeds side by side), not as one long list.
+  const baselines = all.filter((s) => s.kind === "baseline");
+  const algorithms = [...new Set(baselines.map((s) => s.sub))];
   $("#sources").replaceChildren(
     ...group("checkpoint", "Checkpoints"),
-    ...group("baseline", "Baselines"),
+    ...algorithms.flatMap((algorithm) => {
+      const items = baselines.filter((s) => s.sub === algorithm);
+      const name = items[0].label.replace(/ \(seed \d+\)$/, "");
+      return group("baseline", `Baseline: ${name}`, items);
+    }),
     ...group("known", "Reference"),
   );
 }
@@ -228,16 +243,16 @@ function renderScores(shown) {
       { dataset: { key: c.key } },
       el(
         "td",
-        {},
+        { dataset: { label: "Front" } },
         el("span", { class: "swatch", style: `background:${c.color};display:inline-block;margin-right:0.5rem;vertical-align:middle` }),
         c.href ? el("a", { href: c.href, class: "mono" }, c.label) : el("span", {}, c.label),
       ),
-      el("td", { class: "num" }, c.summary ? fmtSteps(c.summary.steps) : c.sub),
+      el("td", { class: "num", dataset: { label: "Training" } }, c.summary ? fmtSteps(c.summary.steps) : "—"),
       ...scores.map((s) => {
         const v = value(c, s.key);
         const isBest = shown.length > 1 && v !== null && v !== undefined && v === best[s.key];
         const text = v === null || v === undefined ? "—" : s.percent ? `${Math.round(v * 100)}%` : fmt(v);
-        return el("td", { class: `num${isBest ? " best" : ""}`, dataset: { score: s.key } }, isBest ? `★ ${text}` : text);
+        return el("td", { class: `num${isBest ? " best" : ""}`, dataset: { score: s.key, label: s.label } }, isBest ? `★ ${text}` : text);
       }),
     ),
   );

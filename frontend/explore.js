@@ -172,8 +172,44 @@ function drawFront() {
   const figures = [];
   if (dims === 2) figures.push(["front-plot", front2D(front, { query: shown, history: earlier, uirevision })]);
   else if (dims === 3) figures.push(["front-3d", front3D(front, { query: shown, uirevision })], ["front-projections", projections(front, { query: shown, uirevision })]);
-  else figures.push(["front-parallel", parallel(front, { query: shown, uirevision, ranges: parallelRanges(front, shown) })], ["front-splom", scatterMatrix(front, { query: shown, uirevision })]);
-  return Promise.all(figures.map(([id, figure]) => draw($(`#${id}`), figure).then((node) => wireFrontClicks(node, dims))));
+  else figures.push(["front-parallel", parallel(front, { query: shown, uirevision, ranges: parallelRanges(front, shown), narrow: host.clientWidth < 640 })], ["front-splom", scatterMatrix(front, { query: shown, uirevision })]);
+  renderPointsTable();
+  return Promise.all(figures.map(([id, figure]) => draw($(`#${id}`), figure).then((node) => {
+    wireFrontClicks(node, dims);
+    describePlot(node, dims);
+    // On a touch screen nothing ever "leaves" the plot: a redraw must not bring the tooltip back.
+    if (matchMedia("(hover: none)").matches) Plotly.Fx.unhover(node);
+  })));
+}
+
+/** The plot for screen readers is one labelled figure (the table below has the points); its toolbar
+ * stays usable by mouse but out of the Tab order, which reaches the table's Run buttons instead. */
+function describePlot(node, dims) {
+  const { onFront, dominated } = frontCounts(state.front.points);
+  node.setAttribute("role", "figure");
+  node.setAttribute("aria-label", `The front, ${dims} objectives (${state.front.names.join(", ")}): ${onFront} outcome${onFront === 1 ? "" : "s"} on the front${dominated ? `, ${dominated} dominated` : ""}. The table of points below lists them and runs them.`);
+  for (const button of node.querySelectorAll(".modebar-btn")) button.setAttribute("tabindex", "-1");
+  for (const svg of node.querySelectorAll("svg.main-svg")) svg.setAttribute("aria-hidden", "true");
+}
+
+/** Every front point in a table: its outcome, its steps, whether another dominates it, a Run button. */
+function renderPointsTable() {
+  const { front } = state;
+  const table = $("#points-table");
+  if (!table) return;
+  const head = el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "Point"), ...front.names.map((name) => el("th", { scope: "col", class: "num" }, name)), el("th", { scope: "col", class: "num" }, "Steps"), el("th", { scope: "col" }, "On the front"), el("th", { scope: "col" }, el("span", { class: "sr-only" }, "Action"))));
+  const rows = front.points.map((p, i) =>
+    el(
+      "tr",
+      { class: p.dominated ? "dominated" : "" },
+      el("th", { scope: "row", dataset: { label: "Point" } }, String(i + 1)),
+      ...front.names.map((name, k) => el("td", { class: "num", dataset: { label: name } }, fmt(p.achieved_return[k], 4))),
+      el("td", { class: "num", dataset: { label: "Steps" } }, fmt(p.length)),
+      el("td", { dataset: { label: "On the front" } }, p.dominated ? "no: dominated" : "yes"),
+      el("td", {}, el("button", { class: "btn btn-small", type: "button", "aria-label": `Run point ${i + 1}`, onclick: () => runPoint(i) }, "Run")),
+    ),
+  );
+  table.replaceChildren(el("caption", {}, `${front.points.length} point${front.points.length === 1 ? "" : "s"}: what each reached; Run rolls out its command.`), head, el("tbody", {}, rows));
 }
 
 /** Parallel coordinates have no legend of their own: say what the line colours mean. */
@@ -220,6 +256,8 @@ function wireFrontClicks(node, dims) {
 }
 
 function onFrontClick(event, node, dims) {
+  // A tap has no "mouse leaves": without this the tooltip stays over the plot after it.
+  if (event.event?.pointerType !== "mouse" || matchMedia("(hover: none)").matches) setTimeout(() => Plotly.Fx.unhover(node), 0);
   // The pointer event's own time, so the latency measured includes Plotly's click handling.
   performance.clearMarks();
   performance.mark("pcn:click", event.event?.timeStamp ? { startTime: event.event.timeStamp } : undefined);

@@ -67,19 +67,20 @@ export class History {
           return el("span", { class: `pair gap-${Math.abs(gap) < 1e-6 ? "even" : gap > 0 ? "over" : "under"}` }, el("span", { class: "pair-name" }, name), " ", fmtSigned(gap));
         }),
       );
+    // data-label names each cell where the table is shown as cards (phones).
     const rows = [...this.entries].reverse().map((entry) =>
       el(
         "tr",
         { dataset: { id: entry.id } },
-        el("td", { class: "num" }, String(entry.id)),
-        el("td", {}, fmtTime(entry.time)),
-        el("td", { class: "mono" }, entry.checkpoint),
-        el("td", {}, pairs(entry.objective_names, entry.desired_return)),
-        el("td", { class: "num" }, fmt(entry.desired_horizon)),
-        el("td", { class: "num" }, entry.seed === null || entry.seed === undefined ? "—" : `${entry.seed}${entry.seed_drawn ? " (random)" : ""}`),
-        el("td", {}, pairs(entry.objective_names, entry.achieved_return)),
-        el("td", {}, gaps(entry)),
-        el("td", { class: "num" }, `${entry.length}${entry.reason === "stopped" ? " (stopped)" : ""}`),
+        el("td", { class: "num", dataset: { label: "#" } }, String(entry.id)),
+        el("td", { dataset: { label: "When" } }, fmtTime(entry.time)),
+        el("td", { class: "mono", dataset: { label: "Policy" } }, entry.checkpoint),
+        el("td", { dataset: { label: "Asked" } }, pairs(entry.objective_names, entry.desired_return)),
+        el("td", { class: "num", dataset: { label: "Steps allowed" } }, fmt(entry.desired_horizon)),
+        el("td", { class: "num", dataset: { label: "Seed" } }, entry.seed === null || entry.seed === undefined ? "—" : `${entry.seed}${entry.seed_drawn ? " (random)" : ""}`),
+        el("td", { dataset: { label: "Achieved" } }, pairs(entry.objective_names, entry.achieved_return)),
+        el("td", { dataset: { label: "Gap" } }, gaps(entry)),
+        el("td", { class: "num", dataset: { label: "Steps taken" } }, `${entry.length}${entry.reason === "stopped" ? " (stopped)" : ""}`),
         el(
           "td",
           {},

@@ -252,7 +252,7 @@ export function projections(front, { query = null, uirevision } = {}) {
 }
 
 /** Parallel coordinates for four or more objectives: one line per front point, the query on top. */
-export function parallel(front, { query = null, uirevision, ranges = null } = {}) {
+export function parallel(front, { query = null, uirevision, ranges = null, narrow = false } = {}) {
   const rows = front.points.map((p) => p.achieved_return);
   const colour = front.points.map((p) => (p.dominated ? 0.25 : 0));
   if (query) {
@@ -267,11 +267,12 @@ export function parallel(front, { query = null, uirevision, ranges = null } = {}
     data: [{
       type: "parcoords", meta: "front",
       line: { color: colour, cmin: 0, cmax: 1, colorscale: [[0, COLORS.front], [0.25, COLORS.dominated], [0.5, COLORS.desired], [1, COLORS.achieved]], showscale: false },
-      dimensions: front.names.map((name, k) => ({ label: name, values: col(rows, k), range: ranges?.[k] })),
-      labelfont: { size: 13, color: COLORS.text }, tickfont: { size: 11, color: COLORS.muted }, rangefont: { size: 10, color: COLORS.muted },
+      // On a phone the axes stand ~80 px apart: one word a line keeps the titles from running together.
+      dimensions: front.names.map((name, k) => ({ label: narrow ? name.split(" ").join("<br>") : name, values: col(rows, k), range: ranges?.[k] })),
+      labelfont: { size: narrow ? 11 : 13, color: COLORS.text }, tickfont: { size: 11, color: COLORS.muted }, rangefont: { size: 10, color: COLORS.muted },
       labelangle: 0, labelside: "top",
     }],
-    layout: baseLayout({ uirevision, margin: { l: 60, r: 60, t: 48, b: 24 } }),
+    layout: baseLayout({ uirevision, margin: narrow ? { l: 40, r: 40, t: 96, b: 24 } : { l: 60, r: 60, t: 48, b: 24 } }),
   };
 }
 

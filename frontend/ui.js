@@ -146,7 +146,7 @@ export const banner = {
 const PAGES = [
   { href: "/", label: "Explore", id: "explore" },
   { href: "/compare.html", label: "Compare", id: "compare" },
-  { href: "/monitor.html", label: "Monitor training", id: "monitor" },
+  { href: "/monitor.html", label: ["Monitor", el("span", { class: "nav-extra" }, "\u00a0training")], id: "monitor" },
 ];
 
 /** The header: product name, page links and the server's status (polled). */

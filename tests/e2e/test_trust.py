@@ -349,3 +349,58 @@ def test_a_run_budget_above_the_servers_limit_is_said_in_words(page: Any) -> Non
     page.click("#start-run")
     text = page.locator("#run-steps-error").inner_text()
     assert "at most 100,000,000" in text and "body." not in text
+
+
+# ----------------------------------------------------------------------------- 11. phones
+@pytest.fixture
+def phone(browser: Any, server: Server) -> Any:
+    context = browser.new_context(
+        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, base_url=server.url
+    )
+    context.set_default_timeout(20_000)
+    yield context.new_page()
+    context.close()
+
+
+@pytest.mark.parametrize("path", [f"/?checkpoint={CCDST}", f"/?checkpoint={LANDER}", "/compare.html", "/monitor.html"])
+def test_no_page_scrolls_sideways_on_a_phone(phone: Any, path: str) -> None:
+    phone.goto(path)
+    phone.wait_for_load_state("networkidle")
+    phone.wait_for_timeout(800)
+    assert phone.evaluate("() => document.documentElement.scrollWidth") <= 390
+    # The whole header is on screen: every page link and the server status.
+    for box in [phone.locator(s).bounding_box() for s in ["#app-header .brand", "#server-status"]] + [
+        link.bounding_box() for link in phone.locator("#app-header nav a").all()
+    ]:
+        assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= 390
+
+
+def test_on_a_phone_a_tap_runs_the_dot_and_leaves_no_tooltip(phone: Any, server: Server) -> None:
+    api = server.get(f"/api/checkpoints/{CCDST}/front")
+    phone.goto(f"/?checkpoint={CCDST}")
+    phone.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+    phone.select_option("#speed", "max")
+    phone.locator("#front-plot").scroll_into_view_if_needed()
+    index = len(api["points"]) // 2
+    x, y = point_position(phone, "front-plot", index)
+    phone.mouse.move(x, y)  # Plotly picks the point from the hover a tap also makes
+    phone.wait_for_timeout(150)
+    phone.mouse.click(x, y)
+    result(phone)
+    phone.wait_for_timeout(400)
+    assert phone.locator("#front-plot .hoverlayer .hovertext").count() == 0
+
+
+def test_the_lander_axis_titles_do_not_overlap_on_a_phone(phone: Any) -> None:
+    phone.goto(f"/?checkpoint={LANDER}")
+    phone.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+    phone.wait_for_timeout(500)
+    boxes = phone.evaluate(
+        """() => [...document.querySelectorAll('#front-parallel .axis-title')].map((n) => {
+             const r = n.getBoundingClientRect(); return [r.left, r.right, r.top, r.bottom]; })"""
+    )
+    assert len(boxes) == 4
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            apart = a[1] <= b[0] or b[1] <= a[0] or a[3] <= b[2] or b[3] <= a[2]
+            assert apart, (a, b)
