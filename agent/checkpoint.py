@@ -391,8 +391,12 @@ def _read_json(path: Path) -> Any:
         raise CheckpointError(f"{path}: {size} bytes is larger than the {MAX_JSON_BYTES} allowed")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{path}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise CheckpointError(f"{path}: not valid JSON (nested too deeply)") from None
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, an integer past Python's digit limit
+        raise CheckpointError(f"{path}: not valid JSON ({str(exc).splitlines()[0][:200]})") from None
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__})") from None
 
 
 def _validation_message(path: Path, exc: ValidationError) -> str:

@@ -1,16 +1,24 @@
 """The run store: one SQLite file (standard library, WAL mode) that trainers write and servers tail.
 
-Tables: runs (id, env, config, status, started, finished, checkpoint, sweep, error), metrics
-(id, run, step, name, value, time) and fronts (id, run, step, points). The autoincrement ids of
-metrics and fronts are what the server uses as server-sent-event ids, so a reconnect resumes
-exactly where it left off. Each call opens its own short-lived connection: safe from any thread or
-process, and WAL lets readers tail while one writer appends.
+Tables: runs (id, env, config, status, started, finished, checkpoint, sweep, error, writer_pid,
+writer_host, writer_start), metrics (id, run, step, name, value, time) and fronts (id, run, step,
+points). The autoincrement ids of metrics and fronts are what the server uses as server-sent-event
+ids, so a reconnect resumes exactly where it left off. Each call opens its own short-lived
+connection: safe from any thread or process, and WAL lets readers tail while one writer appends.
+
+A run records its writer: the process id, host name and process start time of whoever created
+it (the trainer, or a sweep's driver). A reader on the same host that finds a "running" run whose
+writer is gone (killed with -9, say: it could not record its end) marks it "lost" (`mark_lost`), so
+no run stays "running" forever. Runs written by older versions, or on another host, carry no
+usable writer and are left as they are.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import socket
 import sqlite3
 import time
 import uuid
@@ -21,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_STORE = Path("runs") / "store.sqlite"
-RUN_STATUSES = ("running", "finished", "failed", "stopped")
+RUN_STATUSES = ("running", "finished", "failed", "stopped", "lost")
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -33,7 +41,10 @@ CREATE TABLE IF NOT EXISTS runs (
     finished REAL,
     checkpoint TEXT,
     sweep TEXT,
-    error TEXT
+    error TEXT,
+    writer_pid INTEGER,
+    writer_host TEXT,
+    writer_start TEXT
 );
 CREATE TABLE IF NOT EXISTS metrics (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -53,6 +64,8 @@ CREATE TABLE IF NOT EXISTS fronts (
 );
 CREATE INDEX IF NOT EXISTS fronts_run ON fronts (run, id);
 """
+# Added after the first stores were written: added to a store that lacks them.
+_WRITER_COLUMNS = {"writer_pid": "INTEGER", "writer_host": "TEXT", "writer_start": "TEXT"}
 
 
 @dataclass
@@ -66,6 +79,11 @@ class RunRecord:
     checkpoint: str | None
     sweep: str | None
     error: str | None
+    writer_pid: int | None = None
+    writer_host: str | None = None
+    writer_start: str | None = None
+    """The writer's process start time (Linux: /proc/<pid>/stat's starttime), which tells a
+    reused process id from the writer."""
 
 
 @dataclass
@@ -85,6 +103,32 @@ class FrontRow:
     time: float
 
 
+def process_start_time(pid: int) -> str | None:
+    """A process's start time in clock ticks since boot (Linux), or None where it cannot be read."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rfind(")") + 2 :].split()  # after "pid (command name)", which may hold spaces
+    return fields[19] if len(fields) > 19 else None
+
+
+def writer_alive(record: RunRecord) -> bool | None:
+    """Whether the process that writes `record` still runs: None when that cannot be told (no
+    writer recorded, or another host's), else True or False."""
+    if record.writer_pid is None or record.writer_host != socket.gethostname():
+        return None
+    if record.writer_start is not None and Path("/proc/self/stat").exists():
+        return process_start_time(record.writer_pid) == record.writer_start
+    try:
+        os.kill(record.writer_pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
 def _finite_or_none(value: float) -> float | None:
     value = float(value)
     return value if math.isfinite(value) else None
@@ -100,6 +144,14 @@ class RunStore:
             with self._connect() as conn:
                 conn.execute("PRAGMA journal_mode=WAL")
                 conn.executescript(SCHEMA)
+                have = {row["name"] for row in conn.execute("PRAGMA table_info(runs)")}
+                for column, kind in _WRITER_COLUMNS.items():
+                    if column not in have:
+                        try:
+                            conn.execute(f"ALTER TABLE runs ADD COLUMN {column} {kind}")
+                        except sqlite3.OperationalError as exc:  # another process added it meanwhile
+                            if "duplicate column" not in str(exc):
+                                raise
         elif not self.path.exists():
             raise FileNotFoundError(f"run store {self.path} does not exist")
 
@@ -115,13 +167,35 @@ class RunStore:
 
     # Writing (trainers, sweep drivers and the server's run launcher).
     def create_run(self, env: str, config: dict[str, Any], run_id: str | None = None, sweep: str | None = None) -> str:
+        """A new "running" run, written by this process (whose id, host and start time are recorded)."""
         run_id = run_id or uuid.uuid4().hex[:12]
+        pid = os.getpid()
         with self._connect() as conn:
             conn.execute(
-                "INSERT INTO runs (id, env, config, status, started, sweep) VALUES (?, ?, ?, 'running', ?, ?)",
-                (run_id, env, json.dumps(config), time.time(), sweep),
+                "INSERT INTO runs (id, env, config, status, started, sweep, writer_pid, writer_host, writer_start) "
+                "VALUES (?, ?, ?, 'running', ?, ?, ?, ?, ?)",
+                (
+                    run_id,
+                    env,
+                    json.dumps(config),
+                    time.time(),
+                    sweep,
+                    pid,
+                    socket.gethostname(),
+                    process_start_time(pid),
+                ),
             )
         return run_id
+
+    def mark_lost(self, run_id: str, reason: str) -> bool:
+        """Mark a "running" run whose writer is gone as "lost"; True if this call changed it (a run
+        that has meanwhile recorded its end is left alone)."""
+        with self._connect() as conn:
+            cursor = conn.execute(
+                "UPDATE runs SET status = 'lost', finished = ?, error = ? WHERE id = ? AND status = 'running'",
+                (time.time(), reason, run_id),
+            )
+        return cursor.rowcount > 0
 
     def finish_run(self, run_id: str, status: str, checkpoint: str | None = None, error: str | None = None) -> None:
         if status not in RUN_STATUSES:
@@ -193,4 +267,5 @@ class RunStore:
             checkpoint=row["checkpoint"],
             sweep=row["sweep"],
             error=row["error"],
+            **{column: row[column] for column in _WRITER_COLUMNS if column in row.keys()},  # noqa: SIM118
         )

@@ -38,6 +38,11 @@ class RunNotFoundError(LookupError):
         super().__init__(f"no run with id {run_id!r}")
 
 
+class RolloutFailedError(RuntimeError):
+    """The environment or policy raised during a rollout (the checkpoint's environment cannot be
+    built here, say): 409, as the websocket's `rollout_failed`, not a 500."""
+
+
 _DESCRIPTIONS = {
     400: "Malformed request",
     401: "Missing or wrong bearer token",
@@ -68,6 +73,7 @@ _STATUS: list[tuple[type[Exception], int]] = [
     (BrokenCheckpointError, 409),
     (RunNotManagedError, 409),
     (RunNotRunningError, 409),
+    (RolloutFailedError, 409),
     (RolloutBusyError, 429),
     (TrainingBusyError, 429),
     (StoreUnavailableError, 503),

@@ -2,11 +2,13 @@
 
 A run started here but whose trainer has not yet written its row is "starting"; a run the
 launcher manages can be stopped. The checkpoint is named by its registry id, and only when it lies
-in this server's checkpoints folder (a path never leaves the server).
+in this server's checkpoints folder (a path never leaves the server: a run's error, which quotes
+trainers' messages and log lines, has every absolute path cut to its last component).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from agent.store import MetricRow, RunRecord
@@ -17,7 +19,15 @@ from server.schemas import MetricPoint, RunStatus, RunSummary
 from server.services import Services
 from server.settings import Settings
 
-_STORE_STATUSES: tuple[RunStatus, ...] = ("running", "finished", "failed", "stopped")
+_STORE_STATUSES: tuple[RunStatus, ...] = ("running", "finished", "failed", "stopped", "lost")
+# An absolute path (POSIX, or a Windows drive's) up to its last component, which is kept.
+_ABSOLUTE_PATH = re.compile(r"(?<![\w.~/:-])(?:[A-Za-z]:)?[/\\](?:[^\s'\"/\\:,;()\[\]<>]+[/\\])+")
+
+
+def without_paths(text: str | None) -> str | None:
+    """`text` with every absolute path cut to its last component (`/srv/runs/store.sqlite` ->
+    `store.sqlite`): errors quote trainers' messages and logs, and the server's paths stay in it."""
+    return None if text is None else _ABSOLUTE_PATH.sub("", text)
 
 
 def checkpoint_id(settings: Settings, checkpoint: str | None) -> str | None:
@@ -67,7 +77,7 @@ def summarize(settings: Settings, record: RunRecord | None, managed: ManagedRun 
         seed=seed if isinstance(seed, int) else None,
         checkpoint_id=checkpoint_id(settings, record.checkpoint),
         sweep=record.sweep,
-        error=record.error,
+        error=without_paths(record.error),
         managed=is_managed and status == "running",
         stop_requested=stop_requested,
     )

@@ -137,7 +137,7 @@ class RolloutResult(_Out):
 
 
 # ----------------------------------------------------------------------------- runs
-RunStatus = Literal["starting", "running", "finished", "failed", "stopped"]
+RunStatus = Literal["starting", "running", "finished", "failed", "stopped", "lost"]
 
 
 class RunSummary(_Out):

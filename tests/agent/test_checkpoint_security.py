@@ -2,8 +2,25 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import re
+import shutil
+import stat
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import pytest
 
+from agent.checkpoint import (
+    MAX_PARAMETERS,
+    CheckpointError,
+    load_checkpoint,
+    recover_interrupted_saves,
+)
 from agent.envs import require_registered_env_id, require_safe_env_kwargs
 
 
@@ -52,28 +69,13 @@ def test_safe_kwargs_pass_through() -> None:
         ({"strings": [1, "os"]}, "str values are not allowed"),
     ],
 )
-def test_unsafe_kwargs_are_refused(kwargs: dict, fragment: str) -> None:  # type: ignore[type-arg]
+def test_unsafe_kwargs_are_refused(kwargs: dict, fragment: str) -> None:
     with pytest.raises(ValueError, match=fragment):
         require_safe_env_kwargs(kwargs)
 
 
 # ----------------------------------------------------------------------------- checkpoints from data
-import hashlib  # noqa: E402
-import json  # noqa: E402
-import os  # noqa: E402
-import shutil  # noqa: E402
-import stat  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import textwrap  # noqa: E402
-from pathlib import Path  # noqa: E402
 
-from agent.checkpoint import (  # noqa: E402
-    MAX_PARAMETERS,
-    CheckpointError,
-    load_checkpoint,
-    recover_interrupted_saves,
-)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -85,7 +87,7 @@ def copy(ccdst_checkpoint: Path, tmp_path: Path) -> Path:
     return target
 
 
-def edit_meta(folder: Path, change) -> None:  # type: ignore[no-untyped-def]
+def edit_meta(folder: Path, change) -> None:
     path = folder / "checkpoint.json"
     meta = json.loads(path.read_text())
     change(meta)
@@ -152,7 +154,7 @@ def test_declared_shapes_are_checked_before_allocating(copy: Path) -> None:
     """Issue 16 item 4: obs_dim 100000 and hidden 8192 in a 32 KB checkpoint.json made the loader
     build a 3.5 GB model before comparing shapes. Now the header is compared first."""
 
-    def enlarge(meta: dict) -> None:  # type: ignore[type-arg]
+    def enlarge(meta: dict) -> None:
         meta["model"].update(obs_dim=100_000, hidden_dim=8192)
         meta["spaces"]["observation"]["shape"] = [100_000]
 
@@ -190,13 +192,10 @@ def test_a_huge_header_length_is_refused(copy: Path) -> None:
 
 def test_saved_files_are_readable_by_others(copy: Path, tmp_path: Path) -> None:
     """Issue 16 item 10: safetensors writes 0600 while the folder is 0755."""
-    from agent.checkpoint import save_checkpoint
-
     out = _resave(copy, tmp_path / "shared")
     assert stat.S_IMODE(out.stat().st_mode) == 0o755
     for name in ("model.safetensors", "checkpoint.json", "front.json"):
         assert stat.S_IMODE((out / name).stat().st_mode) == 0o644, name
-    assert save_checkpoint  # imported for _resave
 
 
 _RESAVE_SOURCE = """
@@ -212,7 +211,7 @@ def _resave(source, out, steps=None):
         meta["steps"] = steps
     return save_checkpoint(out, loaded.policy.model, meta, [p.model_dump() for p in loaded.front.points])
 """
-_namespace: dict = {}  # type: ignore[type-arg]
+_namespace: dict = {}
 exec(_RESAVE_SOURCE, _namespace)  # the same function here and in the killed child processes
 _resave = _namespace["_resave"]
 
@@ -296,3 +295,39 @@ def test_a_live_processs_leftovers_are_left_alone(tmp_path: Path) -> None:
         sleeper.kill()
         sleeper.wait()
     assert recover_interrupted_saves(tmp_path) == [f"removed {leftover.name}"]
+
+
+def _pcn_eval(folder: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "agent.cli", "eval", str(folder)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
+        ('{"format_version": ' + "9" * 5000 + "}", "not valid JSON (Exceeds the limit"),
+    ],
+    ids=["deeply-nested", "5000-digit-integer"],
+)
+def test_pcn_eval_reports_hostile_json_in_one_line(copy: Path, text: str, fragment: str) -> None:
+    """Item 6: these printed 32-47 lines of traceback with exit 1."""
+    (copy / "checkpoint.json").write_text(text)
+    with pytest.raises(CheckpointError, match=r"checkpoint.json: " + re.escape(fragment)):
+        load_checkpoint(copy)
+    result = _pcn_eval(copy)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and fragment in result.stderr, result.stderr
+
+
+def test_pcn_eval_reports_an_unknown_env_id_in_one_line(copy: Path) -> None:
+    edit_meta(copy, lambda m: m["env"].update(id="mo-mountaincarcontinuous-v9"))
+    result = _pcn_eval(copy)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("pcn eval: error: ") and "did you mean mo-mountaincarcontinuous-v0" in line

@@ -3,16 +3,28 @@ leaked secrets, cross-site requests and dead trainers."""
 
 from __future__ import annotations
 
+import base64
 import json
+import logging
+import os
 import shutil
+import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
-from server_helpers import CCDST, AppFactory, strict_json
+from server_helpers import CCDST, LANDER, AppFactory, Trained, strict_json
 
+from agent.store import RunStore
+from server.app import create_app
 from server.registry import CheckpointRegistry
+from server.settings import Settings
 
 
 def _edit_meta(folder: Path, **env: object) -> None:
@@ -72,7 +84,7 @@ def test_loading_one_checkpoint_does_not_stall_another(checkpoints_copy: Path, m
     release = threading.Event()
     real_load = registry_module.load_checkpoint
 
-    def load(folder: Path):  # type: ignore[no-untyped-def]
+    def load(folder: Path):
         if Path(folder).name == "slow":
             assert release.wait(30)
         return real_load(folder)
@@ -107,17 +119,7 @@ def test_the_listing_restores_a_checkpoint_whose_save_was_cut_short(
 
 
 # ----------------------------------------------------------------------------- a live server
-import base64  # noqa: E402
-import logging  # noqa: E402
-import os  # noqa: E402
-import socket  # noqa: E402
-from collections.abc import Callable, Iterator  # noqa: E402
-from typing import Any  # noqa: E402
 
-from server_helpers import LANDER, Trained  # noqa: E402
-
-from server.app import create_app  # noqa: E402
-from server.settings import Settings  # noqa: E402
 
 LiveServer = Callable[..., str]
 """live_server(**settings overrides) -> "127.0.0.1:<port>" of a uvicorn server in a thread."""
@@ -195,7 +197,7 @@ def _start_message(checkpoint: str = LANDER, **options: Any) -> dict[str, Any]:
 def _health(address: str) -> dict[str, Any]:
     import httpx
 
-    return httpx.get(f"http://{address}/api/health", timeout=10).json()  # type: ignore[no-any-return]
+    return httpx.get(f"http://{address}/api/health", timeout=10).json()
 
 
 REPO = Path(__file__).resolve().parents[2]
@@ -323,3 +325,134 @@ def test_the_origin_must_match_the_port(make_client: AppFactory, live_server: Li
     with _ws(address, origin=f"http://{address}") as ws:
         assert json.loads(ws.recv())["type"] == "hello"
 
+
+# ----------------------------------------------------------------------------- runs
+
+
+def _events(text: str) -> list[tuple[str, dict[str, Any]]]:
+    events = []
+    for block in text.replace("\r\n", "\n").split("\n\n"):
+        fields = dict(line.split(": ", 1) for line in block.split("\n") if ": " in line and not line.startswith(":"))
+        if "event" in fields and "data" in fields:
+            events.append((fields["event"], json.loads(fields["data"])))
+    return events
+
+
+def _wait(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while not (value := predicate()):
+        assert time.monotonic() < deadline, what
+        time.sleep(0.1)
+    return value
+
+
+def test_a_trainer_killed_with_sigkill_leaves_a_lost_run(make_client: AppFactory, tmp_path: Path) -> None:
+    """Item 11: `pcn train` killed with -9 left its run "running" forever: its event stream never
+    ended and stop answered 409."""
+    store_path = tmp_path / "runs" / "store.sqlite"
+    command = [sys.executable, "-m", "agent.cli", "train", "--env", "ccdst-v0", "--steps", "10000000"]
+    command += ["--store", str(store_path), "--run-id", "doomed", "--out", str(tmp_path / "out"), "--no-progress"]
+    trainer = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait(lambda: store_path.exists() and RunStore(store_path).get_run("doomed"), 120, "the run never started")
+        client = make_client(store_path=store_path)
+        assert client.get("/api/runs/doomed").json()["status"] == "running"  # alive: left alone
+    finally:
+        trainer.send_signal(signal.SIGKILL)
+        trainer.wait(30)
+    run = client.get("/api/runs/doomed").json()
+    assert run["status"] == "lost" and f"process {trainer.pid}" in run["error"]
+    assert RunStore(store_path).get_run("doomed").status == "lost"  # type: ignore[union-attr]
+    events = _events(client.get("/api/runs/doomed/events").text)  # ends instead of tailing forever
+    assert events[-1][0] == "end" and events[-1][1]["status"] == "lost"
+    stop = client.post("/api/runs/doomed/stop")
+    assert stop.status_code == 409 and "(lost)" in stop.json()["detail"]
+    assert [r["status"] for r in client.get("/api/runs").json()] == ["lost"]
+
+
+def test_a_run_whose_writer_lives_stays_running(make_client: AppFactory, tmp_path: Path) -> None:
+    store_path = tmp_path / "store.sqlite"
+    writer = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"from agent.store import RunStore; RunStore({str(store_path)!r}).create_run("
+            "'ccdst-v0', {}, run_id='alive'); print('ok', flush=True); import time; time.sleep(60)",
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert writer.stdout is not None and writer.stdout.readline().strip() == "ok"
+        client = make_client(store_path=store_path)
+        assert client.get("/api/runs/alive").json()["status"] == "running"
+        # A reused process id is not the writer: the recorded start time tells them apart.
+        with RunStore(store_path)._connect() as conn:
+            conn.execute("UPDATE runs SET writer_start = '1' WHERE id = 'alive'")
+        assert client.get("/api/runs/alive").json()["status"] == "lost"
+    finally:
+        writer.kill()
+        writer.wait(30)
+
+
+def test_a_failed_runs_error_names_no_server_path(make_client: AppFactory, tmp_path: Path) -> None:
+    """Item 12: the launcher's error quoted the trainer's log, which names the absolute store path."""
+    checkpoints, store_path = tmp_path / "ck", tmp_path / "secret-place" / "store.sqlite"
+    client = make_client(checkpoints_dir=checkpoints, store_path=store_path, max_training_runs=1)
+    run_id = client.post("/api/runs", json={"env": "ccdst-v0", "steps": 10_000_000}).json()["id"]
+    _wait(lambda: client.get(f"/api/runs/{run_id}").json()["latest"], 120, "the run never trained")
+    launcher = client.app.state.services.launcher  # type: ignore[attr-defined]
+    launcher.get(run_id).process.send_signal(signal.SIGKILL)
+    run = _wait(
+        lambda: (r := client.get(f"/api/runs/{run_id}").json())["status"] != "running" and r, 30, "never reaped"
+    )
+    assert run["status"] == "failed" and "trainer exited with code -9" in run["error"]
+    assert "store.sqlite" in run["error"]  # the log line is quoted ...
+    assert str(tmp_path) not in run["error"] and "secret-place" not in run["error"]  # ... without its folder
+    for listed in client.get("/api/runs").json():
+        assert str(tmp_path) not in (listed["error"] or "")
+
+
+def test_a_rest_rollout_whose_environment_cannot_be_built_is_409(
+    make_client: AppFactory, checkpoints_copy: Path
+) -> None:
+    """Item 6: the REST rollout answered 500 where the websocket said rollout_failed."""
+    odd = checkpoints_copy / "odd-kwargs"
+    shutil.copytree(checkpoints_copy / CCDST, odd)
+    _edit_meta(odd, kwargs={"no_such_option": 1})  # plain data, but the environment refuses it
+    client = make_client(checkpoints_dir=checkpoints_copy)
+    response = client.post(
+        "/api/checkpoints/odd-kwargs/rollouts", json={"desired_return": [0, 1], "desired_horizon": 2}
+    )
+    assert response.status_code == 409, response.text
+    assert response.json()["detail"].startswith("the rollout failed: TypeError")
+    with client.websocket_connect("/ws/rollout") as ws:
+        ws.receive_json()
+        ws.send_json({"type": "start", "checkpoint": "odd-kwargs", "desired_return": [0, 1], "desired_horizon": 2})
+        error = ws.receive_json()
+    assert error["code"] == "rollout_failed" and "TypeError" in error["message"]
+    assert client.get("/api/health").json()["rollouts"]["active"] == 0
+
+
+def test_a_store_written_before_writers_were_recorded_still_reads(make_client: AppFactory, tmp_path: Path) -> None:
+    """Old stores gain the writer columns; their running runs have no writer to check and stay."""
+    import sqlite3
+
+    from agent.store import SCHEMA
+
+    path = tmp_path / "old.sqlite"
+    old_schema = SCHEMA.replace(",\n    writer_pid INTEGER,\n    writer_host TEXT,\n    writer_start TEXT", "")
+    assert "writer_pid" not in old_schema
+    with sqlite3.connect(path) as conn:
+        conn.executescript(old_schema)
+        conn.execute(
+            "INSERT INTO runs (id, env, config, status, started) VALUES ('old', 'ccdst-v0', '{}', 'running', 1)"
+        )
+    client = make_client(store_path=path)
+    assert client.get("/api/runs/old").json()["status"] == "running"  # read-only: no columns needed
+    store = RunStore(path)  # a writer opening it adds them
+    assert store.get_run("old").writer_pid is None  # type: ignore[union-attr]
+    store.create_run("ccdst-v0", {}, run_id="new")
+    assert store.get_run("new").writer_pid == os.getpid()  # type: ignore[union-attr]
+    assert [r["status"] for r in client.get("/api/runs").json()] == ["running", "running"]
