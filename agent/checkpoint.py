@@ -36,6 +36,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+from torch.overrides import TorchFunctionMode
 
 from agent.envs import require_registered_env_id, require_safe_env_kwargs
 from agent.model import ModelSpec, PCNModel, Policy
@@ -498,13 +499,40 @@ _SAFETENSORS_DTYPES = {
 }
 
 
+class _FactoriesOnMeta(TorchFunctionMode):
+    """Makes tensor factories (how layers allocate their weights) allocate on the meta device:
+    shapes and dtypes without memory. Not `torch.device("meta")`: arithmetic on meta tensors (the
+    model's small buffers are computed) imports torch._dynamo, seconds on first use. Buffers made
+    from numpy stay on the CPU; their size is bounded by the spec's dimensions."""
+
+    _FACTORIES = frozenset({torch.empty, torch.zeros, torch.ones, torch.full, torch.rand, torch.randn})
+
+    def __torch_function__(
+        self, func: Any, types: Any, args: tuple[Any, ...] = (), kwargs: dict[str, Any] | None = None
+    ) -> Any:
+        kwargs = dict(kwargs or {})
+        if func in self._FACTORIES:
+            kwargs["device"] = "meta"
+        return func(*args, **kwargs)
+
+
 def expected_tensors(
     spec: ModelSpec, scaling_factor: np.ndarray, low: np.ndarray | None, high: np.ndarray | None
 ) -> dict[str, tuple[str, tuple[int, ...]]]:
     """Name -> (safetensors dtype, shape) of every tensor the model of `spec` holds, found by
-    building it on torch's meta device (no memory for the tensors, whatever head the spec names)."""
-    with torch.device("meta"):
-        model = PCNModel(spec, scaling_factor, low, high)
+    building it with its layers' weights on torch's meta device (no memory for them, whatever head
+    the spec names). Raises CheckpointError first if the spec's smallest possible network (its
+    state embedding, one hidden layer and its output layer) is already past MAX_PARAMETERS."""
+    hidden = spec.hidden_dim
+    smallest = spec.obs_dim * hidden + hidden * hidden + hidden * int(getattr(spec, "output_dim", spec.action_dim))
+    if smallest > MAX_PARAMETERS:
+        raise CheckpointError(f"declares at least {smallest:,} parameters; at most {MAX_PARAMETERS:,} are allowed")
+    try:
+        with _FactoriesOnMeta():
+            model = PCNModel(spec, scaling_factor, low, high)
+    except RuntimeError:  # a head that computes with its own weights: all on the meta device (slower)
+        with torch.device("meta"):
+            model = PCNModel(spec, scaling_factor, low, high)
     return {
         name: (_SAFETENSORS_DTYPES.get(tensor.dtype, str(tensor.dtype)), tuple(tensor.shape))
         for name, tensor in model.state_dict().items()
@@ -581,7 +609,11 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(f"{meta_path}: field 'model': {exc}") from None
     low, high = _bounds(meta)
     scaling_factor = np.array(meta.scaling_factor, dtype=np.float32)
-    _check_header(weights_path, meta_path, expected_tensors(spec, scaling_factor, low, high))
+    try:
+        expected = expected_tensors(spec, scaling_factor, low, high)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{meta_path}: field 'model': {exc}") from None
+    _check_header(weights_path, meta_path, expected)
     try:
         state = load_file(str(weights_path))  # safetensors: parses a header and raw tensors, runs no code
     except (SafetensorError, OSError, ValueError) as exc:
