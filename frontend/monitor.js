@@ -2,7 +2,7 @@
 // front's evolution during training, and starting and stopping runs.
 
 import { ApiError, getJSON, paths, postJSON } from "./api.js";
-import { COLORS, axis, baseLayout, curve, draw } from "./plots.js";
+import { COLORS, axis, baseLayout, curve, draw, parallel, scatterMatrix } from "./plots.js";
 import { $, banner, el, envName, fmt, fmtDuration, fmtSteps, envShortName, fmtTime, objectiveNames, renderHeader } from "./ui.js";
 
 const RUNS_POLL_MS = 3000;
@@ -195,7 +195,12 @@ function renderRunHead() {
   $("#run-env").textContent = `Run ${run.id}${run.sweep ? ` · sweep ${run.sweep}` : ""}`;
   const latestStep = Math.max(0, ...[...state.metrics.values()].map((s) => s.x.at(-1) ?? 0));
   const elapsed = (run.finished ?? Date.now() / 1000) - run.started;
-  const progress = run.steps ? `${fmtSteps(latestStep)} of ${fmtSteps(run.steps)} (${Math.min(100, Math.round((100 * latestStep) / run.steps))}%)` : fmtSteps(latestStep);
+  // A run ends after the iteration that crosses its budget, so it may report more steps than asked.
+  const progress = !run.steps
+    ? fmtSteps(latestStep)
+    : latestStep >= run.steps
+      ? `${fmtSteps(latestStep)}: its ${fmtSteps(run.steps)} budget done${latestStep > run.steps ? " (the last iteration ran past it)" : ""}`
+      : `${fmtSteps(latestStep)} of ${fmtSteps(run.steps)} (${Math.floor((100 * latestStep) / run.steps)}%)`;
   const facts = [
     ["Progress", progress],
     ["Started", fmtTime(run.started)],
@@ -244,8 +249,8 @@ function namesFor(snapshot) {
   const dims = snapshot.points[0]?.achieved_return?.length ?? 2;
   const checkpoint = state.checkpoints.find((c) => c.env_id === state.run?.env && c.reward_dim === dims);
   const names = checkpoint?.objective_names ?? objectiveNames(state.run?.env, dims);
-  const pickers = $("#axis-pickers");
-  pickers.hidden = dims <= 2;
+  $("#view-picker").hidden = dims <= 2;
+  $("#axis-pickers").hidden = dims <= 2 || $("#evolution-view").value === "all";
   if (dims > 2) {
     const options = () => names.map((name, k) => el("option", { value: String(k) }, name));
     $("#axis-x").replaceChildren(...options());
@@ -302,7 +307,17 @@ function drawCurves() {
     draw(node, figure, { displayModeBar: false });
     node.dataset.points = String(series[0].x.length);
     const last = series[0].y.at(-1);
-    $(`#latest-${c.id}`).textContent = last === undefined ? "—" : fmt(last);
+    const headline = $(`#latest-${c.id}`);
+    headline.textContent = last === undefined ? "—" : fmt(last);
+    headline.title = "the latest value";
+    // One number for the network the run returned: with keep_best that is the kept evaluation's (the
+    // ringed one, the checkpoint Explore shows), not the latest.
+    const kept = c.id === "hypervolume" ? keptValue(series[0]) : null;
+    if (kept !== null) {
+      headline.textContent = `kept ${fmt(kept)}`;
+      headline.title = `the kept evaluation's (the run's result); the latest is ${fmt(last)}`;
+    }
+    headline.dataset.value = String(kept ?? last ?? "");
   }
 }
 
@@ -310,6 +325,13 @@ function drawCurves() {
 function keptStep() {
   const kept = state.metrics.get("eval/kept_step");
   return kept?.y.length ? kept.y.at(-1) : null;
+}
+
+/** The kept evaluation's value on a curve of evaluations, or null when the run keeps the last. */
+function keptValue(evaluated) {
+  const step = keptStep();
+  const k = step === null ? -1 : evaluated.x.indexOf(step);
+  return k < 0 ? null : evaluated.y[k];
 }
 
 /** Ring the evaluation the run kept on the hypervolume curve, so it is clear which one the checkpoint holds. */
@@ -347,6 +369,10 @@ function drawEvolution() {
   }
   const index = state.frontIndex;
   const current = state.fronts[index];
+  const dims = current.points.find((p) => p.achieved_return)?.achieved_return.length ?? 2;
+  const all = dims > 2 && $("#evolution-view").value === "all";
+  $("#axis-pickers").hidden = dims <= 2 || all;
+  $("#evolution-parallel").hidden = !all;
   const kept = current.step === keptStep() ? " · kept (the run's result)" : "";
   label.textContent = `evaluation ${index + 1} of ${count} · step ${current.step.toLocaleString("en-US")}${kept}`;
   const x = Number($("#axis-x").value || 0);
@@ -371,8 +397,49 @@ function drawEvolution() {
     marker: { color: COLORS.front, size: 12, line: { color: "#fff", width: 1.5 } },
     hovertemplate: `${names[x]} %{x:.3~f}, ${names[y]} %{y:.3~f}<extra>front at step ${current.step}</extra>`,
   });
-  draw(node, { data, layout: baseLayout({ uirevision: `${state.selected}-${x}-${y}`, hovermode: "closest", margin: { l: 64, r: 18, t: 36, b: 56 }, xaxis: axis(names[x]), yaxis: axis(names[y]) }) });
   node.dataset.fronts = String(count);
+  node.dataset.view = all ? "all" : "pair";
+  if (all) {
+    // Explore's views of the same front: parallel coordinates and the scatter matrix.
+    const front = { id: state.selected, names, points, known: null };
+    const uirevision = `${state.selected}-all`;
+    if (node.dataset.kind === "pair") purge(node);
+    node.dataset.kind = "all";
+    draw($("#evolution-parallel"), parallel(front, { uirevision, narrow: node.clientWidth < 640 }));
+    draw(node, scatterMatrix(front, { uirevision })).then(wireEvolutionClicks);
+    return;
+  }
+  if (node.dataset.kind === "all") purge(node);
+  node.dataset.kind = "pair";
+  data.at(-1).customdata = points.map((_, i) => i);
+  draw(node, { data, layout: baseLayout({ uirevision: `${state.selected}-${x}-${y}`, hovermode: "closest", margin: { l: 64, r: 18, t: 36, b: 56 }, xaxis: axis(names[x]), yaxis: axis(names[y]) }) }).then(wireEvolutionClicks);
+}
+
+/** Switching between a cartesian plot and a scatter matrix: start the node afresh (listeners too). */
+function purge(node) {
+  Plotly.purge(node);
+  delete node.dataset.wired;
+}
+
+/** A click on a point of the current front runs its command on the run's checkpoint, in Explore. */
+function wireEvolutionClicks(node) {
+  if (node.dataset.wired) return;
+  node.dataset.wired = "yes";
+  node.on("plotly_click", (event) => {
+    const hit = (event.points ?? []).find((p) => p.data?.meta === "current" || p.data?.meta === "front");
+    if (!hit) return;
+    const index = Array.isArray(hit.customdata) ? hit.customdata[0] : hit.customdata ?? hit.pointIndex;
+    const current = state.fronts[state.frontIndex];
+    const point = current?.points.filter((p) => p.achieved_return)[index];
+    const id = state.run?.checkpoint_id;
+    if (!point) return;
+    if (!id || !point.desired_return) {
+      banner.show("explore", "info", "This run has no checkpoint to explore yet: its points can be run once it has saved one.");
+      return;
+    }
+    const params = new URLSearchParams({ checkpoint: id, return: point.desired_return.join(","), horizon: String(Math.round(point.desired_horizon)), seed: "0" });
+    location.href = `/?${params}`;
+  });
 }
 
 // ----------------------------------------------------------------------------- controls
@@ -386,7 +453,7 @@ function wireControls() {
     if (event.target.checked) state.frontIndex = state.fronts.length - 1;
     scheduleDraw();
   });
-  for (const id of ["#axis-x", "#axis-y"]) $(id).addEventListener("change", scheduleDraw);
+  for (const id of ["#axis-x", "#axis-y", "#evolution-view"]) $(id).addEventListener("change", scheduleDraw);
   $("#stop-run").addEventListener("click", confirmStop);
   $("#start-form").addEventListener("submit", (event) => {
     event.preventDefault();

@@ -23,12 +23,42 @@ export const COLORS = {
 /** Distinct colours for series (objectives, checkpoints, actions). */
 export const PALETTE = ["#4338ca", "#0d9488", "#db2777", "#d97706", "#2563eb", "#7c3aed", "#059669", "#dc2626"];
 
-/** Colour k of a series: the palette first, then hues spread by the golden angle at alternating
- * lightness, so even a few dozen series keep telling apart. */
+/**
+ * Colour k of a series: the palette first, then, greedily, the candidate colour farthest (in RGB)
+ * from every colour already given, so even a few dozen series keep telling apart.
+ */
 export function seriesColor(k) {
-  if (k < PALETTE.length) return PALETTE[k];
-  const j = k - PALETTE.length;
-  return `hsl(${Math.round((j * 137.508 + 20) % 360)}, ${j % 2 ? 55 : 70}%, ${j % 3 === 0 ? 32 : j % 3 === 1 ? 45 : 38}%)`;
+  while (SERIES.length <= k) {
+    let best = null;
+    let bestDistance = -1;
+    for (const candidate of CANDIDATES) {
+      const distance = Math.min(...SERIES.map((c) => rgbDistance(hexRgb(c), candidate.rgb)));
+      if (distance > bestDistance) [best, bestDistance] = [candidate, distance];
+    }
+    if (!best) break;
+    SERIES.push(best.hex);
+  }
+  return SERIES[k] ?? PALETTE[k % PALETTE.length];
+}
+
+const SERIES = [...PALETTE];
+const hexRgb = (hex) => [1, 3, 5].map((i) => parseInt(hex.slice(i, i + 2), 16));
+const rgbDistance = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+// Saturated hues at three lightnesses: dark enough to read on white, never near-grey.
+const CANDIDATES = [30, 42, 54].flatMap((lightness) =>
+  Array.from({ length: 36 }, (_, h) => {
+    const rgb = hslRgb(h * 10, 0.7, lightness / 100);
+    return { rgb, hex: `#${rgb.map((v) => v.toString(16).padStart(2, "0")).join("")}` };
+  }),
+);
+
+function hslRgb(hue, saturation, lightness) {
+  const a = saturation * Math.min(lightness, 1 - lightness);
+  const channel = (n) => {
+    const k = (n + hue / 30) % 12;
+    return Math.round(255 * (lightness - a * Math.max(-1, Math.min(k - 3, 9 - k, 1))));
+  };
+  return [channel(0), channel(8), channel(4)];
 }
 
 /** For each return vector, whether another one dominates it (at least as good everywhere, better somewhere). */

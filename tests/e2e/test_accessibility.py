@@ -24,7 +24,10 @@ def serious_violations(page: Any) -> list[str]:
         """async () => {
              const { violations } = await axe.run(document, { resultTypes: ['violations'] });
              return violations.filter((v) => v.impact === 'serious' || v.impact === 'critical')
-               .map((v) => `${v.id} (${v.impact}): ${v.help} — ${v.nodes.slice(0, 3).map((n) => n.target.join(' ')).join(', ')}`);
+               .map((v) => {
+                 const where = v.nodes.slice(0, 3).map((n) => n.target.join(' ')).join(', ');
+                 return `${v.id} (${v.impact}): ${v.help} — ${where}`;
+               });
            }"""
     )
     return list(found)

@@ -404,3 +404,91 @@ def test_the_lander_axis_titles_do_not_overlap_on_a_phone(phone: Any) -> None:
         for b in boxes[i + 1 :]:
             apart = a[1] <= b[0] or b[1] <= a[0] or a[3] <= b[2] or b[3] <= a[2]
             assert apart, (a, b)
+
+
+# ----------------------------------------------------------------------------- 14. compare
+def test_compare_groups_baselines_scores_the_ticked_ones_and_keeps_colours_apart(page: Any, server: Server) -> None:
+    baselines = [b for b in server.get("/api/baselines") if b["env_id"] == "ccdst-v0"]
+    if len(baselines) < 2:
+        pytest.skip("needs the repository's baseline fronts of ccdst-v0 (docs/results/data)")
+    page.goto("/compare.html?env=ccdst-v0")
+    page.wait_for_selector("#sources input[type=checkbox]", state="attached")
+    # One group per algorithm; every choice's name stays on one line.
+    algorithms = {b["algorithm"] for b in baselines}
+    titles = page.locator("#sources .group-title").all_text_contents()
+    assert sum(t.startswith("Baseline:") for t in titles) == len(algorithms)
+    heights = page.evaluate("() => [...document.querySelectorAll('#sources .choice')].map((n) => n.offsetHeight)")
+    assert max(heights) <= 1.5 * min(heights)
+    # Tick a baseline that is not shown yet: it gets a row in the scores, counted like Explore counts.
+    chosen = next(b for b in baselines if not page.locator(f"#sources input[data-key='base:{b['id']}']").is_checked())
+    page.locator(f"#sources input[data-key='base:{chosen['id']}']").check()
+    row = page.locator(f"#scores tr[data-key='base:{chosen['id']}']")
+    row.wait_for()
+    flags = dominated([{"achieved_return": p} for p in chosen["points"]])
+    distinct = {tuple(round(v, 4) for v in p) for p, d in zip(chosen["points"], flags, strict=True) if not d}
+    cell = row.locator("td[data-score='cardinality']").inner_text().replace("★", "").strip()
+    assert number(cell) == len(distinct)
+    # Every source has its own colour, and no two are near-duplicates.
+    colours = page.evaluate(
+        """() => [...document.querySelectorAll('#sources .swatch')].map((n) => {
+             const [r, g, b] = getComputedStyle(n).backgroundColor.match(/\\d+/g).map(Number); return [r, g, b]; })"""
+    )
+    for i, a in enumerate(colours):
+        for b in colours[i + 1 :]:
+            assert sum((x - y) ** 2 for x, y in zip(a, b, strict=True)) ** 0.5 > 25, (a, b)
+
+
+# ----------------------------------------------------------------------------- 8. one number per thing
+def test_the_monitor_headline_is_the_returned_networks_and_progress_reads_right(page: Any, server: Server) -> None:
+    run_id = f"{CCDST}-run"
+    run = server.get(f"/api/runs/{run_id}")
+    metrics = server.get(f"/api/runs/{run_id}/metrics?limit=10000")["metrics"]
+    hypervolumes = {m["step"]: m["value"] for m in metrics if m["name"] == "eval/hypervolume"}
+    kept_steps = [m["value"] for m in metrics if m["name"] == "eval/kept_step"]
+    returned = hypervolumes[kept_steps[-1]] if kept_steps else hypervolumes[max(hypervolumes)]
+    page.goto(f"/monitor.html?run={run_id}")
+    page.wait_for_function("() => Number(document.getElementById('curve-hypervolume').dataset.points) > 0")
+    headline = page.locator("#latest-hypervolume")
+    assert float(headline.get_attribute("data-value")) == pytest.approx(returned)
+    if kept_steps and returned != hypervolumes[max(hypervolumes)]:
+        assert headline.inner_text().startswith("kept")
+    # Explore names the same number for the run's checkpoint.
+    saved = server.get(f"/api/checkpoints/{CCDST}")["metrics"]["hypervolume"]
+    assert saved == pytest.approx(returned)
+    shown = number(headline.inner_text().removeprefix("kept "))
+    assert shown == pytest.approx(returned, rel=5e-3)
+    latest = max(m["step"] for m in metrics)
+    progress = page.locator("#run-facts .fact").first.inner_text()
+    if run.get("steps") and latest >= run["steps"]:
+        assert "budget done" in progress and " of " not in progress, progress
+    page.goto(f"/?checkpoint={CCDST}")
+    fact = page.locator("#checkpoint-facts .fact", has_text="Hypervolume").first.locator("dd")
+    assert number(fact.inner_text()) == pytest.approx(shown)
+
+
+# ----------------------------------------------------------------------------- 15. the monitor on 4 objectives
+def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_through(
+    page: Any, server: Server
+) -> None:
+    run_id = f"{LANDER}-run"
+    fronts = server.get(f"/api/runs/{run_id}/fronts")["fronts"]
+    if not fronts:
+        pytest.skip("the lander fixture run logged no front")
+    points = [p for p in fronts[-1]["points"] if p.get("achieved_return")]
+    page.goto(f"/monitor.html?run={run_id}")
+    page.wait_for_function("() => document.getElementById('evolution-plot').dataset.view === 'all'")
+    assert page.locator("#view-picker").is_visible()
+    parallel = page.evaluate(
+        "() => document.getElementById('evolution-parallel')._fullData?.[0]?.dimensions.map((d) => d.values.length)"
+    )
+    assert parallel == [len(points)] * 4
+    page.wait_for_timeout(300)
+    from e2e_helpers import splom_position
+
+    target = points[0]
+    page.locator("#evolution-plot").scroll_into_view_if_needed()
+    click_point(page, splom_position(page, "evolution-plot", 0, 0, 1))
+    page.wait_for_url("**/?checkpoint=*")
+    params = parse_qs(urlsplit(page.url).query)
+    assert params["checkpoint"] == [LANDER]
+    assert [float(v) for v in params["return"][0].split(",")] == pytest.approx(target["desired_return"])
