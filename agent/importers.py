@@ -19,8 +19,9 @@ The saved file holds neither the buffer nor `max_return` (the cap training used 
 returns). `--max-return` gives it (default: the environment's preset, else what its reward space
 implies); the front of the checkpoint comes from rolling out commands: those in `--commands FILE`
 (a JSON list of {"desired_return": [...], "desired_horizon": h}), all kept, or a grid of
-`--grid N` values per objective from the reference point to `max_return` at horizon `--horizon`
-(default: the environment's time limit), whose distinct non-dominated results are kept.
+`--grid N` values per objective from the reference point to `max_return`, each at every horizon of
+`--horizon H1,H2,...` (default: the environment's time limit), whose distinct non-dominated
+results are kept.
 """
 
 from __future__ import annotations
@@ -179,14 +180,19 @@ def read_commands(path: Path, reward_dim: int) -> list[tuple[np.ndarray, float]]
 
 
 def grid_commands(
-    low: np.ndarray, high: np.ndarray, per_objective: int, horizon: float
+    low: np.ndarray, high: np.ndarray, per_objective: int, horizons: list[float]
 ) -> list[tuple[np.ndarray, float]]:
-    """`per_objective` values per objective, from just above `low` (the reference point) to `high`."""
+    """`per_objective` values per objective, from just above `low` (the reference point) to `high`,
+    each at every horizon of `horizons`."""
     axes = [np.linspace(lo, hi, per_objective + 1)[1:] for lo, hi in zip(low, high, strict=True)]
-    count = per_objective ** len(axes)
+    count = per_objective ** len(axes) * len(horizons)
     if count > MAX_GRID_COMMANDS:
-        raise ModelImportError(f"a grid of {per_objective} per objective is {count} commands; pass a smaller --grid")
-    return [(np.array(values, dtype=np.float32), float(horizon)) for values in itertools.product(*axes)]
+        raise ModelImportError(f"the grid is {count} commands (at most {MAX_GRID_COMMANDS}); pass a smaller --grid")
+    return [
+        (np.array(values, dtype=np.float32), float(horizon))
+        for values in itertools.product(*axes)
+        for horizon in horizons
+    ]
 
 
 def front_of(points: list[Any]) -> list[Any]:
@@ -224,7 +230,7 @@ def import_morl_pcn(
     ref_point: list[float] | None = None,
     commands_file: Path | None = None,
     grid: int = 5,
-    horizon: float | None = None,
+    horizons: list[float] | None = None,
     seeds: tuple[int, ...] = (0,),
     command: str = "",
 ) -> Path:
@@ -275,8 +281,11 @@ def import_morl_pcn(
     if commands_file is not None:
         commands = read_commands(commands_file, reward_dim)
     else:
-        limit = horizon or getattr(env.spec, "max_episode_steps", None) or 100
-        commands = grid_commands(ref, cap, grid, float(limit))
+        limit = getattr(env.spec, "max_episode_steps", None) or 100
+        for value in horizons or []:
+            if not (value >= 1 and float(value) == int(value)):
+                raise ModelImportError(f"--horizon: horizons are positive integers, got {value}")
+        commands = grid_commands(ref, cap, grid, horizons or [float(limit)])
 
     policy = Policy(model, cap.astype(np.float32), low, high)
     points = evaluate_commands(policy, env, commands, list(seeds))
@@ -341,7 +350,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--ref-point", type=_floats, help="hypervolume reference point (default: the documented one)")
     m.add_argument("--commands", type=Path, help="JSON list of {desired_return, desired_horizon} to roll out")
     m.add_argument("--grid", type=int, default=5, help="grid values per objective without --commands (default 5)")
-    m.add_argument("--horizon", type=float, help="the grid's desired horizon (default: the time limit)")
+    m.add_argument(
+        "--horizon", type=_floats, help="comma-separated desired horizons of the grid (default: the time limit)"
+    )
     m.add_argument("--seeds", default="0", help="comma-separated rollout seeds per command (default 0)")
     p.set_defaults(handler=run_import)
 

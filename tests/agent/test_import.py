@@ -138,9 +138,10 @@ def test_import_refuses_a_network_other_than_morl_baselines_default(tmp_path, ca
 def test_grid_commands_span_reference_point_to_max_return() -> None:
     from agent.importers import grid_commands
 
-    commands = grid_commands(np.array([0.0, -50.0]), np.array([24.0, -1.0]), 4, 100)
+    commands = grid_commands(np.array([0.0, -50.0]), np.array([24.0, -1.0]), 4, [100.0])
     assert len(commands) == 16
     returns = np.stack([r for r, _ in commands])
     assert returns[:, 0].min() == pytest.approx(6.0) and returns[:, 0].max() == pytest.approx(24.0)
     assert returns[:, 1].min() == pytest.approx(-37.75) and returns[:, 1].max() == pytest.approx(-1.0)
     assert {h for _, h in commands} == {100.0}
+    assert len(grid_commands(np.zeros(2), np.ones(2), 3, [5.0, 10.0])) == 18
