@@ -113,6 +113,7 @@ class ModelInfo(_Strict):
     action_head: Literal["mse", "bins", "mixture"] = "mse"
     action_bins: int = Field(default=0, ge=0, le=1024)
     action_components: int = Field(default=0, ge=0, le=64)
+    quantized: bool = False
     normalize_observations: bool = False
 
 

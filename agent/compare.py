@@ -165,11 +165,13 @@ def with_samples(
     return commands + sample_evaluation_commands(commands, samples, rng, max_return, preset.horizon_decrement)
 
 
-def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0) -> Result:
+def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0, overrides: dict[str, Any] | None = None) -> Result:
     from agent.callbacks import Callback
     from agent.pcn import PCNTrainer
 
-    config = preset_config(env_id, total_timesteps=steps, seed=seed, eval_every=max(steps // CURVE_POINTS, 1))
+    config = preset_config(
+        env_id, total_timesteps=steps, seed=seed, eval_every=max(steps // CURVE_POINTS, 1), **(overrides or {})
+    )
     curve: list[dict[str, float]] = []
 
     class CurveCallback(Callback):
@@ -384,6 +386,8 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
 # `-sampled`: the same training, evaluated on the buffer's commands plus SAMPLED_COMMANDS drawn
 # around them by PCN's own command rule (see `with_samples`), for both PCNs alike.
 SAMPLED_COMMANDS = 100
+PCN_ALGORITHMS = ("pcn", "pcn-sampled")
+"""The algorithms that are this PCN, which `--pcn-set` can configure."""
 RUNNERS: dict[str, Callable[[str, int, int], Result]] = {
     "pcn": run_pcn,
     "morl-pcn": run_morl_pcn,
@@ -400,9 +404,25 @@ def supported(algorithm: str, env_id: str) -> bool:
     return not (algorithm == "pgmorl" and env_id.startswith("mo-lunar-lander"))
 
 
-def run_one(algorithm: str, env_id: str, seed: int, steps: int, out: Path, command: str) -> Path:
+def run_one(
+    algorithm: str,
+    env_id: str,
+    seed: int,
+    steps: int,
+    out: Path,
+    command: str,
+    overrides: dict[str, Any] | None = None,
+    name: str | None = None,
+) -> Path:
+    """Run one algorithm on one seed and write its result file. With `overrides` (this PCN only)
+    the preset's fields are changed and the result is filed under `name`."""
     torch.set_num_threads(1)
-    result = RUNNERS[algorithm](env_id, seed, steps)
+    if overrides:
+        samples = SAMPLED_COMMANDS if algorithm == "pcn-sampled" else 0
+        result = run_pcn(env_id, seed, steps, samples, overrides)
+    else:
+        result = RUNNERS[algorithm](env_id, seed, steps)
+    algorithm = name or algorithm
     metrics = _score(result.points, env_id)
     payload = {
         "algorithm": algorithm,
@@ -448,7 +468,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, default=100_000, help="environment steps per run, the same for all")
     p.add_argument("--out", type=Path, default=Path("docs/results/data"), help="folder of result files")
     p.add_argument("--force", action="store_true", help="re-run results that already exist")
+    p.add_argument(
+        "--pcn-set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="change a PCNConfig field of this PCN's preset (repeatable; VALUE is JSON, e.g. "
+        'action_head="bins" or normalize_observations=true); needs --name',
+    )
+    p.add_argument("--name", help="the algorithm name the results of a --pcn-set variant are filed under")
     p.set_defaults(handler=run_compare)
+
+
+def parse_pcn_overrides(pairs: list[str]) -> dict[str, Any]:
+    """`FIELD=VALUE` pairs as PCNConfig overrides; VALUE is JSON, or a plain string where it is not."""
+    import dataclasses
+    import json
+
+    from agent.config import PCNConfig
+
+    fields = {f.name for f in dataclasses.fields(PCNConfig)}
+    overrides: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"--pcn-set {pair!r}: expected FIELD=VALUE with FIELD a PCNConfig field")
+        try:
+            overrides[key] = json.loads(text)
+        except ValueError:
+            overrides[key] = text
+    return overrides
 
 
 def run_compare(args: argparse.Namespace) -> int:
@@ -461,6 +510,14 @@ def run_compare(args: argparse.Namespace) -> int:
         raise CLIError(f"unknown algorithms {unknown}; choose from {ALGORITHMS}")
     if args.steps < 1:
         raise CLIError("--steps must be positive")
+    try:
+        overrides = parse_pcn_overrides(args.pcn_set)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    if overrides and (not args.name or any(a not in PCN_ALGORITHMS for a in args.algorithms)):
+        raise CLIError(f"--pcn-set changes this PCN only: give --name and --algorithms from {PCN_ALGORITHMS}")
+    if args.name and (not overrides or args.name in ALGORITHMS):
+        raise CLIError("--name files a --pcn-set variant and must not be one of the algorithms' own names")
     for env_id in args.envs:
         try:
             envs.require_registered_env_id(env_id)  # one line naming close matches, before any run
@@ -469,14 +526,22 @@ def run_compare(args: argparse.Namespace) -> int:
         if env_id not in envs.REF_POINTS:
             raise CLIError(f"{env_id}: no documented reference point, so no comparable hypervolume")
     jobs = [(a, e, s) for e in args.envs for a in args.algorithms for s in args.seeds if supported(a, e)]
-    todo = [job for job in jobs if args.force or not result_path(args.out, *job).exists()]
+
+    def filed_as(algorithm: str) -> str:
+        if not overrides:
+            return algorithm
+        return args.name if algorithm == "pcn" else f"{args.name}-sampled"
+
+    todo = [job for job in jobs if args.force or not result_path(args.out, filed_as(job[0]), *job[1:]).exists()]
     sys.stdout.write(f"{len(jobs)} results wanted, {len(jobs) - len(todo)} present, {len(todo)} to run\n")
     for algorithm, env_id, seed in tqdm(todo, unit="run"):
         command = (
             f"pcn compare --algorithms {algorithm} --envs {env_id} --seeds {seed} --steps {args.steps} "
             f"--out {shlex.quote(str(args.out))}"
         )
+        if overrides:
+            command += "".join(f" --pcn-set {shlex.quote(pair)}" for pair in args.pcn_set) + f" --name {args.name}"
         started = time.perf_counter()
-        path = run_one(algorithm, env_id, seed, args.steps, args.out, command)
+        path = run_one(algorithm, env_id, seed, args.steps, args.out, command, overrides, filed_as(algorithm))
         logger.info("%s %s seed %d: %.0f s -> %s", algorithm, env_id, seed, time.perf_counter() - started, path)
     return 0

@@ -90,6 +90,11 @@ class PCNConfig:
     action_components: int = 0
     """Gaussian components of the mixture head, which models the action vector jointly and acts on
     its most likely component's mean (0: 5 where the head is mixture; unused otherwise)."""
+    quantize_actions: bool = False
+    """With the bins head: execute and store the bin value nearest to each (noisy) action, and act
+    greedily on the most likely bin's value. Every stored episode is then one the greedy policy can
+    repeat exactly, as with discrete actions, where exploration noise otherwise writes actions into
+    the buffer that no deterministic policy reproduces."""
     normalize_observations: bool = False
     """Shift and scale observations by the mean and standard deviation of the warm-up episodes'
     (fixed from then on and saved with the weights). The state embedding is a sigmoid of a linear

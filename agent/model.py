@@ -54,6 +54,10 @@ class ModelSpec:
     """Bins per action dimension of the "bins" head (0 for the others)."""
     action_components: int = 0
     """Gaussian components of the "mixture" head (0 for the others)."""
+    quantized: bool = False
+    """Bins head only: actions are exactly bin values. Training executed and stored the bin nearest
+    to each (noisy) action, so the greedy action is the most likely bin's value, unrefined, and a
+    stored episode is one the greedy policy can repeat exactly (as with discrete actions)."""
     normalize_observations: bool = False
     """Observations are shifted and scaled (buffers `obs_shift`, `obs_scale`) before the embedding."""
 
@@ -69,6 +73,8 @@ class ModelSpec:
                 raise ValueError(f"action_bins must be in [2, 1024], got {self.action_bins}")
         elif self.action_bins != 0:
             raise ValueError(f"action_bins is only for the bins head, got {self.action_bins}")
+        if self.quantized and self.action_head != "bins":
+            raise ValueError("quantized actions are for the bins head")
         if self.action_head == "mixture":
             if not self.continuous:
                 raise ValueError("the mixture head is for continuous (Box) actions")
@@ -167,6 +173,8 @@ class PCNModel(nn.Module):
             return output
         probs = torch.softmax(output, dim=-1)
         best = probs.argmax(dim=-1, keepdim=True)
+        if self.spec.quantized:
+            return torch.gather(self.bin_values.expand(output.shape[0], -1, -1), -1, best).squeeze(-1)
         window = (best + torch.arange(-1, 2, device=output.device)).clamp(0, self.spec.action_bins - 1)
         weights = torch.gather(probs, -1, window)
         # at an edge the clamped window repeats the edge bin: count it once
@@ -201,6 +209,14 @@ class PCNModel(nn.Module):
         means = output[:, k : k + k * dim].reshape(-1, k, dim) * self.action_scale + self.action_bias
         log_stds = output[:, k + k * dim :].reshape(-1, k, dim).clamp(*LOG_STD_RANGE) + self.action_scale.log()
         return logits, means, log_stds
+
+    def quantize(self, actions: np.ndarray) -> np.ndarray:
+        """Each action dimension moved to its nearest bin value (bins head)."""
+        values = self.bin_values.numpy()
+        low, high = values[:, 0], values[:, -1]
+        step = (high - low) / (self.spec.action_bins - 1)
+        index = np.rint((np.clip(actions, low, high) - low) / step).astype(np.int64)
+        return np.take_along_axis(values[None], index[..., None].clip(0, self.spec.action_bins - 1), -1)[..., 0]
 
     def two_hot(self, actions: torch.Tensor) -> torch.Tensor:
         """(batch, action_dim) actions as (batch, action_dim, bins) targets on the two nearest bins,

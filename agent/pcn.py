@@ -111,6 +111,8 @@ class PCNTrainer:
             self.action_dim = int(action_space.n)  # type: ignore[attr-defined]
         self.action_low, self.action_high = finite_bounds(action_space)
         bins = config.action_head == "bins"
+        if config.quantize_actions and not bins:
+            raise ValueError("quantize_actions needs the bins head (action_head='bins')")
         if bins and (not self.continuous or self.action_low is None):
             raise ValueError(
                 f"the bins head needs a Box action space with finite bounds; {config.env_id} has {action_space}"
@@ -157,8 +159,10 @@ class PCNTrainer:
             if self.continuous and config.action_head == "mixture"
             else 0,
             normalize_observations=config.normalize_observations,
+            quantized=bins and config.quantize_actions,
         )
         self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
+        self.quantized = spec.quantized
         # fused Adam is a third faster than the default for these small CPU networks
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
@@ -240,6 +244,8 @@ class PCNTrainer:
             )
             # What the environment executes; the unclipped noisy action stays the target with
             # clip_targets off (it equals the executed one otherwise).
+            if self.quantized:  # executed and stored as bin values, so the greedy policy can repeat them
+                actions = self.model.quantize(actions)
             executed = actions
             if self.continuous and self.action_low is not None and not config.clip_targets:
                 executed = np.clip(actions, self.action_low, self.action_high)

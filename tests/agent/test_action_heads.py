@@ -96,3 +96,23 @@ def test_heads_need_bounded_continuous_actions() -> None:
         PCNTrainer(preset_config("deep-sea-treasure-v0", total_timesteps=10, action_head="bins"))
     with pytest.raises(ValueError, match="tanh_output is for the mse head"):
         preset_config("ccdst-v0", action_head="mixture", tanh_output=True)
+
+
+def test_quantized_bins_store_and_act_on_bin_values_only() -> None:
+    config = preset_config(
+        "ccdst-v0", total_timesteps=400, seed=2, eval_every=0, action_head="bins", action_bins=11, quantize_actions=True
+    )
+    trainer = PCNTrainer(config)
+    trainer.train()
+    grid = np.linspace(0.0, 1.0, 11)
+    stored = np.concatenate([e.actions.reshape(-1) for e in trainer.buffer.episodes])
+    # noisy and random actions alike were moved to the grid before the environment saw them
+    assert np.abs(stored[:, None] - grid[None]).min(axis=1).max() < 1e-6
+    assert len(np.unique(np.round(stored, 6))) > 3  # and exploration still varies them
+    obs, desired, horizon = _inputs(2)
+    acted = trainer.policy.act(obs, desired, horizon)[:, 0]
+    assert np.abs(acted[:, None] - grid[None]).min(axis=1).max() < 1e-6
+    assert trainer.model.spec.quantized
+    trainer.close()
+    with pytest.raises(ValueError, match="quantize_actions needs the bins head"):
+        PCNTrainer(preset_config("ccdst-v0", total_timesteps=10, quantize_actions=True))

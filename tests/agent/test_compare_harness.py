@@ -44,7 +44,14 @@ def test_compare_writes_result_files_and_skips_them_next_time(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args = argparse.Namespace(
-        algorithms=["pcn", "pcn-sampled"], envs=["ccdst-v0"], seeds=[0], steps=1500, out=tmp_path, force=False
+        algorithms=["pcn", "pcn-sampled"],
+        envs=["ccdst-v0"],
+        seeds=[0],
+        steps=1500,
+        out=tmp_path,
+        force=False,
+        pcn_set=[],
+        name=None,
     )
     assert compare.run_compare(args) == 0
     assert "2 results wanted, 0 present, 2 to run" in capsys.readouterr().out
@@ -59,6 +66,33 @@ def test_compare_writes_result_files_and_skips_them_next_time(
     assert 0.5 * CCDST_TRUE_HYPERVOLUME < plain["metrics"]["hypervolume"] <= CCDST_TRUE_HYPERVOLUME + 1e-6
     assert compare.run_compare(args) == 0
     assert "2 results wanted, 2 present, 0 to run" in capsys.readouterr().out
+
+
+def test_a_pcn_variant_is_trained_with_its_fields_and_filed_under_its_name(tmp_path: Path) -> None:
+    pairs = ['action_head="bins"', "quantize_actions=true", "action_bins=11"]
+    args = argparse.Namespace(
+        algorithms=["pcn"],
+        envs=["ccdst-v0"],
+        seeds=[1],
+        steps=600,
+        out=tmp_path,
+        force=False,
+        pcn_set=pairs,
+        name="pcn-q",
+    )
+    assert compare.run_compare(args) == 0
+    result = json.loads((tmp_path / "ccdst-v0" / "pcn-q-seed1.json").read_text())
+    assert result["algorithm"] == "pcn-q" and result["hyperparameters"]["action_head"] == "bins"
+    assert result["hyperparameters"]["quantize_actions"] is True and result["hyperparameters"]["action_bins"] == 11
+    assert "--pcn-set 'action_head=\"bins\"'" in result["command"] and result["command"].endswith("--name pcn-q")
+    # the evaluation asked commands, so the file carries fidelity next to hypervolume, and so does the curve
+    assert 0.0 <= result["metrics"]["fidelity"] <= 1.0 and "fidelity" in result["curve"][-1]
+    assert not (tmp_path / "ccdst-v0" / "pcn-seed1.json").exists()
+    for bad in (["no_such_field=1"], ["action_head"]):
+        with pytest.raises(Exception, match="FIELD=VALUE"):
+            compare.run_compare(argparse.Namespace(**{**vars(args), "pcn_set": bad}))
+    with pytest.raises(Exception, match="--name"):
+        compare.run_compare(argparse.Namespace(**{**vars(args), "name": None}))
 
 
 def test_morl_pcn_keeping_its_best_returns_its_best_evaluation() -> None:
