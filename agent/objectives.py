@@ -13,6 +13,12 @@ OBJECTIVE_NAMES: dict[str, list[str]] = {
     "mo-lunar-lander-continuous-v3": ["landing", "shaping", "main engine fuel", "side engine fuel"],
     "mo-mountaincarcontinuous-deterministic-v0": ["time", "fuel"],
     "mo-mountaincarcontinuous-v0": ["time", "fuel"],
+    "deep-sea-treasure-v0": ["treasure", "time"],
+    "minecart-v0": ["ore 1", "ore 2", "fuel"],
+    "minecart-deterministic-v0": ["ore 1", "ore 2", "fuel"],
+    "mo-hopper-v5": ["forward", "height", "control cost"],
+    "mo-halfcheetah-v5": ["forward", "control cost"],
+    "mo-swimmer-v5": ["forward", "control cost"],
 }
 
 

@@ -11,6 +11,10 @@ After ``import agent`` (or ``import agent.envs``), ``gymnasium.make(id)`` and
 
 Registration uses entry-point strings, so importing this package loads neither Box2D nor
 mo-gymnasium's environment zoo; they load when an environment is made.
+
+Every other mo-gymnasium id works too: ``require_registered_env_id`` (which every door calls before
+making an id) imports mo_gymnasium, whose import registers its ids. Reference points, known fronts
+and the defaults a bounded reward space implies are here and in ``agent.envs.mo_gym``.
 """
 
 from __future__ import annotations
