@@ -52,7 +52,10 @@ class Services:
         from server.viser_view import start_viewer
 
         try:
-            self.viewer = start_viewer(self.settings.checkpoints_dir, host=self.settings.host, port=port)
+            dashboard = f"http://{self.settings.host}:{self.settings.port}/"
+            self.viewer = start_viewer(
+                self.settings.checkpoints_dir, host=self.settings.host, port=port, dashboard_url=dashboard
+            )
         except (ValueError, OSError) as exc:
             logger.warning("the 3-D view did not start: %s", exc)
 

@@ -92,13 +92,15 @@ def start_viewer(
     checkpoint_id: str | None = None,
     host: str = "127.0.0.1",
     port: int = 0,
+    dashboard_url: str | None = None,
 ) -> ViewerHandle:
     """Start the 3-D view of the checkpoints in `checkpoints_dir` on its own viser server.
 
     Shows `checkpoint_id` (a folder name), or the first checkpoint that loads; the GUI picks any
     other. `port=0` takes a free port (see the handle's `port` and `url`). Returns at once; the
     server runs on viser's threads until `stop()`. Raises ViewerError for a folder without
-    checkpoints or an unknown id, and CheckpointError for a checkpoint that does not load.
+    checkpoints or an unknown id, and CheckpointError for a checkpoint that does not load. With
+    `dashboard_url` (the server that started it), the view links back to the dashboard.
     """
     import viser
 
@@ -116,7 +118,7 @@ def start_viewer(
         server.initial_camera.position = CAMERA_POSITION
         server.initial_camera.look_at = CAMERA_LOOK_AT
         server.initial_camera.fov = CAMERA_FOV
-        view = ViserFrontView(server, viewer)
+        view = ViserFrontView(server, viewer, dashboard_url=dashboard_url)
     except BaseException:
         server.stop()
         raise

@@ -75,9 +75,10 @@ class ViserFrontView:
     gui_seed: Any
     gui_run: Any
 
-    def __init__(self, server: viser.ViserServer, viewer: FrontViewer) -> None:
+    def __init__(self, server: viser.ViserServer, viewer: FrontViewer, dashboard_url: str | None = None) -> None:
         self.server = server
         self.viewer = viewer
+        self.dashboard_url = dashboard_url
         self._lock = threading.RLock()
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pcn-viser-rollout")
         self._closing = threading.Event()
@@ -98,6 +99,8 @@ class ViserFrontView:
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.configure_theme(control_width="large", show_share_button=False)  # sharing needs the internet
+        if self.dashboard_url:  # the way back to where the 3-D view was opened from
+            self.gui_back = gui.add_markdown(f"[← Back to the dashboard]({self.dashboard_url})", order=-1)
         self.gui_checkpoint = gui.add_dropdown(
             "Checkpoint", self.viewer.checkpoint_ids, initial_value=self.viewer.checkpoint_id, order=0
         )

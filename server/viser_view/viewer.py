@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -111,6 +111,20 @@ class ObservationRecorder(gym.Wrapper):
         return observation, reward, terminated, truncated, info
 
 
+def informative_axes(names: Sequence[str], front_values: np.ndarray) -> AxisChoice:
+    """The default axes, with the colour on a dimension that varies over the front: the lander's
+    fourth objective (side-engine fuel) is often the same for every point, which colours nothing."""
+    axes = AxisChoice.default(names)
+    if axes.colour == NO_COLOUR or not len(front_values):
+        return axes
+    spread = np.ptp(np.asarray(front_values, dtype=np.float64), axis=0)
+    names = list(names)
+    if spread[names.index(axes.colour)] > 1e-9:
+        return axes
+    varying = [name for k, name in enumerate(names) if spread[k] > 1e-9 and name not in axes.axes]
+    return AxisChoice(axes.x, axes.y, axes.z, varying[0] if varying else NO_COLOUR)
+
+
 def _time_limit(env_id: str) -> int | None:
     """The registered episode limit of `env_id`, if it has one and the id is registered."""
     import agent.envs
@@ -193,7 +207,7 @@ class FrontViewer:
         self.names = dimension_names(checkpoint.meta.spaces.objective_names)
         values = [self.front_values(), *(self._command_values(p) for p in checkpoint.front.points)]
         self.space = ObjectiveSpace.from_values(self.names, np.vstack(values))
-        self.axes = AxisChoice.default(self.names)
+        self.axes = informative_axes(self.names, self.front_values())
         lengths = [p.length for p in checkpoint.front.points] or [1.0]
         self.panel: EnvPanel | None = panel_for(checkpoint.env_id, max(lengths))
         self.traces = []
@@ -265,7 +279,8 @@ class FrontViewer:
         if not 0 <= index < len(points):
             raise ViewerError(f"front point {index} does not exist; the front has {len(points)} points")
         point = points[index]
-        return Command(tuple(point.desired_return), float(point.desired_horizon), int(seed), f"front point {index}")
+        # Numbered from 1, as Explore numbers the same points.
+        return Command(tuple(point.desired_return), float(point.desired_horizon), int(seed), f"front point {index + 1}")
 
     def next_number(self) -> int:
         """A fresh rollout number; it picks the rollout's colour."""

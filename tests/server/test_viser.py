@@ -234,7 +234,14 @@ def test_checkpoint_picker_shows_the_four_objective_lander(handle: ViewerHandle,
     viewer = view.viewer
     assert viewer.checkpoint_id == LANDER and viewer.traces == [] and view.rollout_nodes == {}
     names = list(viewer.checkpoint.meta.spaces.objective_names)
-    assert viewer.axes == AxisChoice(names[0], names[1], names[2], names[3])  # the fourth colours
+    assert viewer.axes.axes == (names[0], names[1], names[2])
+    # The colour is a dimension that varies over the front (the fourth objective when it does).
+    values = viewer.front_values()
+    varying = [name for k, name in enumerate(viewer.names) if np.ptp(values[:, k]) > 1e-9]
+    if names[3] in varying:
+        assert viewer.axes.colour == names[3]
+    else:
+        assert viewer.axes.colour in [name for name in varying if name not in names[:3]] or not varying
     assert len(view.gui_returns) == 4
     assert len(view.point_handles) == len(viewer.checkpoint.front.points)
     assert "/environment/pad" in _live_nodes(handle, "/environment/")
@@ -308,3 +315,28 @@ def test_the_server_starts_the_view_beside_itself_and_links_it(checkpoints_dir: 
     )
     with TestClient(create_app(without)) as client:
         assert client.get("/api/health").json()["viser_url"] is None
+
+
+# ---------------------------------------------------------------------- issue 18 item 13
+def test_points_are_numbered_from_one_as_explore_numbers_them(view: ViserFrontView) -> None:
+    assert view.viewer.command_for_point(0, seed=0).source == "front point 1"
+    last = len(view.viewer.checkpoint.front.points)
+    assert view.viewer.command_for_point(last - 1, seed=0).source == f"front point {last}"
+
+
+def test_a_constant_fourth_objective_does_not_colour_the_front() -> None:
+    from server.viser_view.viewer import informative_axes
+
+    names = ["landing", "shaping", "main fuel", "side fuel", "horizon"]
+    values = np.array([[100, 5, -3, 0, 40], [-100, 9, -1, 0, 80], [100, 7, -2, 0, 60]], dtype=float)
+    assert informative_axes(names, values).colour == "horizon"  # side fuel is 0 everywhere
+    values[1, 3] = -0.5
+    assert informative_axes(names, values).colour == "side fuel"
+
+
+def test_the_view_links_back_to_the_dashboard_that_started_it(checkpoints_dir: Path) -> None:
+    handle = start_viewer(checkpoints_dir, port=0, dashboard_url="http://127.0.0.1:8123/")
+    try:
+        assert "(http://127.0.0.1:8123/)" in handle.view.gui_back.content
+    finally:
+        handle.stop()
