@@ -86,11 +86,13 @@ class FixedPolicy:
 
 
 class MorlPCNPolicy:
-    """morl-baselines' PCN model acting greedily (its eval mode) on a command that counts down."""
+    """morl-baselines' PCN model acting greedily (its eval mode) on a command that counts down:
+    the regressed action, clipped, or for discrete actions the most likely one."""
 
-    continuous = True
-
-    def __init__(self, morl_agent: Any, max_return: np.ndarray, low: np.ndarray, high: np.ndarray) -> None:
+    def __init__(
+        self, morl_agent: Any, max_return: np.ndarray, low: np.ndarray | None, high: np.ndarray | None
+    ) -> None:
+        self.continuous = bool(morl_agent.continuous_action)
         self.model = morl_agent.model
         self.reward_dim = int(morl_agent.reward_dim)
         self.max_return = np.asarray(max_return, dtype=np.float32)
@@ -103,6 +105,8 @@ class MorlPCNPolicy:
                 torch.as_tensor(desired_return, dtype=torch.float32),
                 torch.as_tensor(desired_horizon, dtype=torch.float32).reshape(-1, 1),
             )
+        if not self.continuous:  # its log-softmax: the argmax is its eval mode's action
+            return out.argmax(dim=-1).numpy()
         # Its environment clips the action itself; clip here so the fuel terms see what was applied.
         return np.clip(out.numpy(), self.low, self.high)
 
@@ -231,7 +235,7 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
         seed=seed,
         device="cpu",
     )
-    low, high = _bounds(eval_env)
+    low, high = _bounds(eval_env) if morl.continuous_action else (None, None)
     policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
     best: tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]] | None = None
     curve: list[dict[str, float]] = []

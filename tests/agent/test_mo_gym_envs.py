@@ -205,3 +205,24 @@ def test_mujoco_trains_and_streams_frames(tmp_path: Path) -> None:
     env.close()
     assert len(steps) == length
     np.testing.assert_allclose(messages[-1]["achieved_return"], achieved, rtol=1e-5, atol=1e-4)
+
+
+def test_compare_rolls_morl_baselines_pcn_out_on_a_discrete_task() -> None:
+    import mo_gymnasium as mo_gym
+    from morl_baselines.multi_policy.pcn.pcn import PCN
+
+    from agent.compare import MorlPCNPolicy
+    from agent.evaluation import run_episode
+
+    env = mo_gym.make("deep-sea-treasure-v0")
+    morl = PCN(env, scaling_factor=np.array([0.1, 0.1, 0.01]), log=False, seed=0, device="cpu")
+    policy = MorlPCNPolicy(morl, np.array([24.0, -1.0]), None, None)
+    assert not policy.continuous
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        observation = rng.integers(0, 10, size=2).astype(np.float32)
+        desired, horizon = rng.uniform([0, -20], [24, -1]).astype(np.float32), float(rng.integers(1, 20))
+        action = policy.act(observation[None], desired[None], np.array([horizon], np.float32))[0]
+        assert action == morl._act(observation, desired, np.float32(horizon), eval_mode=True)
+    achieved, length = run_episode(policy, env, np.array([8.2, -3.0]), 3, seed=0)
+    assert 1 <= length <= 100 and achieved[1] == -length  # DST's time objective counts the steps
