@@ -178,12 +178,21 @@ class Checkpoint:
         return self.meta.env.id
 
     def make_env(self, render_mode: str | None = None) -> gym.Env:
-        """A fresh environment like the one the checkpoint was trained on (checked again here: a
-        CheckpointMeta may have been built without validation)."""
+        """A fresh environment like the one the checkpoint was trained on (id and kwargs checked
+        again here: a CheckpointMeta may have been built without validation). An environment
+        that cannot be made from them (a keyword it does not take, a missing dependency) raises
+        CheckpointError naming the checkpoint folder (not its path) and the field."""
         kwargs = require_safe_env_kwargs(self.meta.env.kwargs)
+        env_id = require_registered_env_id(self.meta.env.id)
         if render_mode is not None:
             kwargs["render_mode"] = render_mode
-        return gym.make(require_registered_env_id(self.meta.env.id), **kwargs)
+        try:
+            return gym.make(env_id, **kwargs)
+        except Exception as exc:
+            reason = (str(exc).splitlines() or [""])[0][:300]
+            raise CheckpointError(
+                f"{self.path.name}/{META_FILE}: field 'env': {env_id} cannot be made ({type(exc).__name__}: {reason})"
+            ) from exc
 
 
 def _finite_list(values: np.ndarray) -> list[float | None]:

@@ -331,3 +331,16 @@ def test_pcn_eval_reports_an_unknown_env_id_in_one_line(copy: Path) -> None:
     assert result.returncode == 2
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith("pcn eval: error: ") and "did you mean mo-mountaincarcontinuous-v0" in line
+
+
+def test_pcn_eval_reports_an_environment_that_cannot_be_made_in_one_line(copy: Path) -> None:
+    """Keyword arguments that are plain data but that the environment does not take."""
+    edit_meta(copy, lambda m: m["env"].update(kwargs={"no_such_option": 1}))
+    with pytest.raises(
+        CheckpointError, match=r"^ckpt/checkpoint.json: field 'env': ccdst-v0 cannot be made \(TypeError"
+    ):
+        load_checkpoint(copy).make_env()
+    result = _pcn_eval(copy)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith("pcn eval: error: ckpt/checkpoint.json: field 'env'") and "no_such_option" in line

@@ -426,12 +426,15 @@ def test_a_rest_rollout_whose_environment_cannot_be_built_is_409(
         "/api/checkpoints/odd-kwargs/rollouts", json={"desired_return": [0, 1], "desired_horizon": 2}
     )
     assert response.status_code == 409, response.text
-    assert response.json()["detail"].startswith("the rollout failed: TypeError")
+    detail = response.json()["detail"]
+    assert detail.startswith("the rollout failed: CheckpointError: odd-kwargs/checkpoint.json: field 'env'")
+    assert "TypeError" in detail and str(checkpoints_copy) not in detail
     with client.websocket_connect("/ws/rollout") as ws:
         ws.receive_json()
         ws.send_json({"type": "start", "checkpoint": "odd-kwargs", "desired_return": [0, 1], "desired_horizon": 2})
         error = ws.receive_json()
     assert error["code"] == "rollout_failed" and "TypeError" in error["message"]
+    assert str(checkpoints_copy) not in error["message"]
     assert client.get("/api/health").json()["rollouts"]["active"] == 0
 
 
