@@ -8,7 +8,7 @@ import { EpisodeView } from "./episode.js";
 import { $, banner, checkHealthNow, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
 
 const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
-const MAX_SEED = 2 ** 31 - 1;
+const MAX_SEED = 2 ** 31 - 1; // until the server's hello says (limits.max_seed)
 const BUSY_RETRIES = 3;
 
 const state = {
@@ -27,6 +27,7 @@ const state = {
   busyRetries: 0,
   touched: false, // validate as the user types only after the first submit or edit
   maxHorizon: 2000,
+  maxSeed: MAX_SEED,
 };
 
 const client = new RolloutClient({ url: defaultSocketUrl(token()) });
@@ -342,7 +343,7 @@ function readSeedForClick() {
   const text = $("#seed").value.trim();
   if (text === "") return null;
   const seed = Number(text);
-  return Number.isInteger(seed) && seed >= 0 && seed <= MAX_SEED ? seed : 0;
+  return Number.isInteger(seed) && seed >= 0 && seed <= state.maxSeed ? seed : 0;
 }
 
 // ----------------------------------------------------------------------------- the form
@@ -419,7 +420,7 @@ function readForm() {
   let seed = null;
   if (seedText !== "") {
     seed = Number(seedText);
-    if (!/^\d+$/.test(seedText) || !Number.isInteger(seed) || seed > MAX_SEED) errors.seed = `A whole number from 0 to ${MAX_SEED}, or empty for random.`;
+    if (!/^\d+$/.test(seedText) || !Number.isInteger(seed) || seed > state.maxSeed) errors.seed = `A whole number from 0 to ${state.maxSeed}, or empty for random.`;
   }
   if (Object.keys(errors).length) return { errors, warnings };
   return { command: { desired_return: desired, desired_horizon: horizon, seed }, warnings };
@@ -614,7 +615,7 @@ function expectedLength(command) {
 function randomSeed() {
   const values = new Uint32Array(1);
   crypto.getRandomValues(values);
-  return values[0] % (MAX_SEED + 1);
+  return values[0] % (state.maxSeed + 1);
 }
 
 function setRunning(running, text) {
@@ -652,6 +653,7 @@ function wireClient() {
   });
   client.on("hello", (hello) => {
     state.maxHorizon = hello.limits.max_horizon;
+    state.maxSeed = hello.limits.max_seed ?? MAX_SEED;
     if (hello.protocol_version !== PROTOCOL.version) {
       banner.show("protocol", "error", `The server speaks rollout protocol version ${hello.protocol_version}, this page version ${PROTOCOL.version}. Reload the page (the server may have been upgraded).`, [{ label: "Reload", onClick: () => location.reload() }]);
     }

@@ -150,11 +150,20 @@ function frontMarker(front, size, lineWidth, { webgl = false } = {}) {
       line: { color: "#ffffff", width: lineWidth },
     };
   }
+  // An open symbol is stroked in the marker colour, so a dominated dot's colour is its outline.
   return {
-    color: dominated.map((d) => (d ? "rgba(255,255,255,0)" : COLORS.front)),
+    color: dominated.map((d) => (d ? COLORS.dominated : COLORS.front)),
     size,
     symbol: dominated.map((d) => (d ? "circle-open" : "circle")),
     line: { color: dominated.map((d) => (d ? COLORS.dominated : "#ffffff")), width: dominated.map((d) => (d ? 2 : lineWidth)) },
+  };
+}
+
+/** The front's legend entry, drawn as a front dot whatever the first point's style. */
+function frontKey(front) {
+  return {
+    type: "scatter", mode: "markers", name: "What the policy learned (front)", x: [null], y: [null], hoverinfo: "skip", meta: "front-key",
+    marker: { color: COLORS.front, size: 12, line: { color: "#ffffff", width: 1.5 } }, visible: front.points.length ? true : "legendonly",
   };
 }
 
@@ -163,7 +172,7 @@ function dominatedKey(front) {
   if (!front.points.some((p) => p.dominated)) return [];
   return [{
     type: "scatter", mode: "markers", name: "Dominated by another point", x: [null], y: [null], hoverinfo: "skip", meta: "dominated-key",
-    marker: { color: "rgba(0,0,0,0)", size: 11, symbol: "circle-open", line: { color: COLORS.dominated, width: 2 } },
+    marker: { color: COLORS.dominated, size: 11, symbol: "circle-open", line: { color: COLORS.dominated, width: 2 } },
   }];
 }
 
@@ -198,9 +207,9 @@ export function front2D(front, { x = 0, y = 1, query = null, history = [], uirev
   data.push({
     type: "scatter", mode: "markers", name: "What the policy learned (front)", x: col(achieved, x), y: col(achieved, y),
     customdata: front.points.map((_, i) => i), text: frontHover(front), hovertemplate: "%{text}<extra></extra>",
-    marker: frontMarker(front, 12, 1.5), meta: "front",
+    marker: frontMarker(front, 12, 1.5), meta: "front", showlegend: false,
   });
-  data.push(...dominatedKey(front));
+  data.push(frontKey(front), ...dominatedKey(front));
   const annotations = [];
   if (query) {
     data.push({
@@ -299,7 +308,7 @@ export function parallel(front, { query = null, uirevision, ranges = null, narro
       line: { color: colour, cmin: 0, cmax: 1, colorscale: [[0, COLORS.front], [0.25, COLORS.dominated], [0.5, COLORS.desired], [1, COLORS.achieved]], showscale: false },
       // On a phone the axes stand ~80 px apart: one word a line keeps the titles from running together.
       dimensions: front.names.map((name, k) => ({ label: narrow ? name.split(" ").join("<br>") : name, values: col(rows, k), range: ranges?.[k] })),
-      labelfont: { size: narrow ? 11 : 13, color: COLORS.text }, tickfont: { size: 11, color: COLORS.muted }, rangefont: { size: 10, color: COLORS.muted },
+      labelfont: { size: narrow ? 11 : 13, color: COLORS.text }, tickfont: { size: 11, color: COLORS.muted }, rangefont: { size: 10, color: narrow ? "rgba(0,0,0,0)" : COLORS.muted }, // no room for the range over a 3-line title
       labelangle: 0, labelside: "top",
     }],
     layout: baseLayout({ uirevision, margin: narrow ? { l: 40, r: 40, t: 96, b: 24 } : { l: 60, r: 60, t: 48, b: 24 } }),

@@ -125,8 +125,8 @@ def browser() -> Iterator[Any]:
 
 @pytest.fixture
 def page(browser: Any, server: Server) -> Iterator[Any]:
-    """A fresh page (own storage) at laptop size; fails the test on any console error."""
-    context = browser.new_context(viewport={"width": 1440, "height": 900}, base_url=server.url)
+    """A fresh page (own storage) at desktop size (1400 px); fails the test on any console error."""
+    context = browser.new_context(viewport={"width": 1400, "height": 900}, base_url=server.url)
     context.set_default_timeout(20_000)
     page = context.new_page()
     problems = PageProblems()

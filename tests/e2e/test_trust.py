@@ -492,3 +492,17 @@ def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_
     params = parse_qs(urlsplit(page.url).query)
     assert params["checkpoint"] == [LANDER]
     assert [float(v) for v in params["return"][0].split(",")] == pytest.approx(target["desired_return"])
+
+
+# ----------------------------------------------------------------------------- 9. pace
+def test_easy_to_follow_paces_by_the_episode_the_dot_will_run(page: Any, server: Server) -> None:
+    api = server.get(f"/api/checkpoints/{CCDST}/front")
+    points = api["points"]
+    index = max(range(len(points)), key=lambda i: points[i]["length"] - points[i]["desired_horizon"])
+    point = points[index]
+    open_explore(page)
+    assert page.locator("#speed").input_value() == "auto"
+    click_point(page, point_position(page, "front-plot", index))
+    result(page)
+    expected = max(point["desired_horizon"], point["length"])
+    assert page.locator("#episode").get_attribute("data-fps") == str(min(60, max(3, int(expected / 5 + 0.5))))
