@@ -295,6 +295,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         "min_exploration_ratio": 0.1,
         "eval_every": 20_000,
         "eval_max_points": 20,
+        # The velocity spans 0.14 of a unit: unnormalised, the sigmoid state embedding barely sees which
+        # way the car moves and the policy pushes one way throughout (docs/results.md, "Command
+        # fidelity"). Normalised by the warm-up episodes, and with a quarter of each batch from the
+        # front's episodes, the front's fastest climb went from 368 steps to 72 (seed 0, 100k steps).
+        "normalize_observations": True,
+        "front_fraction": 0.25,
     },
 }
 # The stochastic originals train with the same settings as their deterministic variants.

@@ -20,6 +20,10 @@ const CURVES = [
     series: [{ metric: "eval/expected_utility", name: "evaluated front" }],
   },
   {
+    id: "fidelity", title: "Commands delivered", explain: "Share of the front's commands whose rollout reached the asked return on every objective, within 5% of that objective's range. Higher is better.",
+    series: [{ metric: "eval/fidelity", name: "delivered" }],
+  },
+  {
     id: "loss", title: "Training loss", explain: "How far the network is from imitating its best episodes. Lower is better; it often rises as new episodes arrive.",
     series: [{ metric: "train/loss", name: "loss" }], logY: true,
   },

@@ -73,6 +73,12 @@ def test_a_finished_training_shows_its_curves_and_front_evolution(page: Any, ser
     page.wait_for_function(
         "(n) => document.getElementById('evolution-plot').dataset.fronts === String(n)", arg=len(fronts)
     )
+    # every evaluation's fidelity (commands delivered) is a curve of its own, the store's values
+    fidelities = [m for m in expected if m["name"] == "eval/fidelity"]
+    assert len(fidelities) == len(fronts) and all(0.0 <= m["value"] <= 1.0 for m in fidelities)
+    wait_for_points(page, "fidelity", len(fidelities))
+    shown = trace(page, "curve-fidelity", "eval/fidelity")
+    assert shown is not None and shown["y"] == [m["value"] for m in fidelities]
     assert page.locator("#run-status").inner_text().lower() == "finished"
     assert page.locator("#run-explore").get_attribute("href") == f"/?checkpoint={CCDST}"
     # The slider walks back through the evaluations; earlier fronts stay faintly behind the current one.
