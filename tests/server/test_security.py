@@ -281,20 +281,41 @@ def test_paces_below_one_step_a_second_are_refused(make_client: AppFactory, fps:
 
 
 # ----------------------------------------------------------------------------- secrets and origins
-def test_the_token_never_reaches_the_log(live_server: LiveServer, caplog: pytest.LogCaptureFixture) -> None:
+class _Collect(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.DEBUG)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage())
+
+
+def test_the_token_never_reaches_the_log(live_server: LiveServer) -> None:
     """Item 7: uvicorn logged `/ws/rollout?token=...` for every websocket."""
     import httpx
 
-    caplog.set_level(logging.INFO, logger="uvicorn")
     token = "s3cret-token-value"
     address = live_server(token=token)
-    with _ws(address, token=token) as ws:
-        assert json.loads(ws.recv())["type"] == "hello"
-    with _ws(address, token="wrong-" + token) as ws:
-        assert json.loads(ws.recv())["code"] == "unauthorized"
-    httpx.get(f"http://{address}/api/health?token={token}", timeout=10)
-    time.sleep(0.2)
-    lines = [record.getMessage() for record in caplog.records if record.name.startswith("uvicorn")]
+    # A handler on uvicorn's own loggers (what a log file gets), not caplog: an earlier test's
+    # uvicorn may have configured them not to propagate.
+    collect = _Collect()
+    loggers = [logging.getLogger(name) for name in ("uvicorn.access", "uvicorn.error")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.addHandler(collect)
+        logger.setLevel(logging.INFO)
+    try:
+        with _ws(address, token=token) as ws:
+            assert json.loads(ws.recv())["type"] == "hello"
+        with _ws(address, token="wrong-" + token) as ws:
+            assert json.loads(ws.recv())["code"] == "unauthorized"
+        httpx.get(f"http://{address}/api/health?token={token}", timeout=10)
+        time.sleep(0.2)
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.removeHandler(collect)
+            logger.setLevel(level)
+    lines = collect.lines
     assert any("WebSocket /ws/rollout?token=[redacted]" in line for line in lines), lines
     assert any("/api/health?token=[redacted]" in line for line in lines), lines
     assert not any(token in line for line in lines), lines
