@@ -67,6 +67,7 @@ const ENV_NAMES = {
   "mo-lunar-lander-continuous-v3": "Lunar Lander (continuous)",
   "mo-mountaincarcontinuous-deterministic-v0": "Mountain Car (continuous, deterministic)",
   "mo-mountaincarcontinuous-v0": "Mountain Car (continuous)",
+  "mo-hopper-v5": "Hopper (MuJoCo)",
 };
 
 const ENV_BLURBS = {
@@ -75,6 +76,7 @@ const ENV_BLURBS = {
   "mo-lunar-lander-continuous-v3": "A lander fires its engines to touch down on the pad: landing well against fuel spent.",
   "mo-mountaincarcontinuous-deterministic-v0": "An underpowered car rocks itself up a hill: getting there fast against fuel spent.",
   "mo-mountaincarcontinuous-v0": "An underpowered car rocks itself up a hill: getting there fast against fuel spent.",
+  "mo-hopper-v5": "A one-legged robot (MuJoCo) hops: its rewards for moving forward, for height and for control are traded against each other.",
 };
 
 const OBJECTIVE_HINTS = {
