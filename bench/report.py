@@ -24,7 +24,7 @@ import numpy as np
 from agent.compare import ALGORITHMS
 from agent.results import ALGORITHM_LABELS, read_results
 
-ORDER = list(ALGORITHMS)
+ORDER = list(ALGORITHMS) + [name for name in ALGORITHM_LABELS if name not in ALGORITHMS]
 LABELS = ALGORITHM_LABELS
 ENV_LABELS = {
     "ccdst-v0": "CCDST",
@@ -51,9 +51,10 @@ def spread(values: list[float]) -> str:
 
 def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
     header = (
-        "| algorithm | seeds | steps | hypervolume | expected utility | cardinality | extra | wall time (s) | steps/s |"
+        "| algorithm | seeds | steps | hypervolume | expected utility | cardinality | commands delivered "
+        "(median) | extra | wall time (s) | steps/s |"
     )
-    lines = [f"### {ENV_LABELS.get(env, env)} (`{env}`)", "", header, "| --- " * 9 + "|"]
+    lines = [f"### {ENV_LABELS.get(env, env)} (`{env}`)", "", header, "| --- " * 10 + "|"]
     for algorithm in [a for a in ORDER if a in by_algorithm]:
         runs = sorted(by_algorithm[algorithm], key=lambda r: r["seed"])
 
@@ -75,15 +76,30 @@ def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
         elif env.startswith("mo-mountaincar"):
             fastest = [max(p["achieved_return"][0] for p in r["points"]) for r in runs]
             extra = f"best time objective {spread(fastest)} (goal reached if > -999)"
+        delivered = [fidelity(r) for r in runs]
+        delivered_text = f"{statistics.median(delivered):.2f}" if all(d is not None for d in delivered) else "n/a"
         wall = statistics.median(r["train_seconds"] for r in runs)
         rate = statistics.median(r["steps_per_second"] for r in runs)
         steps = sorted({r["budget"] for r in runs})
         lines.append(
             f"| {LABELS[algorithm]} | {', '.join(str(r['seed']) for r in runs)} | {steps[0]:,} | "
             f"{spread(metric('hypervolume'))} | {spread(metric('expected_utility'))} | "
-            f"{spread(metric('cardinality'))} | {extra} | {wall:.0f} | {rate:.0f} |"
+            f"{spread(metric('cardinality'))} | {delivered_text} | {extra} | {wall:.0f} | {rate:.0f} |"
         )
     return lines
+
+
+def fidelity(run: dict[str, Any]) -> float | None:
+    """Share of the run's commands delivered (agent/evaluation.py), from its points, so files written
+    before fidelity was an indicator count too; None for weight-conditioned algorithms."""
+    from agent.evaluation import fidelity as score
+
+    commanded = [p for p in run["points"] if p.get("desired_return") is not None]
+    if not commanded:
+        return None
+    desired = np.array([p["desired_return"] for p in commanded], dtype=np.float64)
+    achieved = np.array([p["achieved_return"] for p in commanded], dtype=np.float64)
+    return score(desired, achieved)["fidelity"]
 
 
 def save(fig: Any, path: Path) -> Path:
@@ -97,11 +113,13 @@ def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Pa
     with_curves = {a: runs for a, runs in by_algorithm.items() if any(r["curve"] for r in runs)}
     if not with_curves:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
     for algorithm in [a for a in ORDER if a in with_curves]:
         for k, run in enumerate(sorted(with_curves[algorithm], key=lambda r: r["seed"])):
             steps = [p["step"] for p in run["curve"]]
-            for ax, name in zip(axes, ("hypervolume", "expected_utility"), strict=True):
+            for ax, name in zip(axes, ("hypervolume", "expected_utility", "fidelity"), strict=True):
+                if any(p.get(name) is None for p in run["curve"]):
+                    continue  # curves written before fidelity was recorded
                 ax.plot(
                     steps,
                     [p[name] for p in run["curve"]],
@@ -109,13 +127,17 @@ def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Pa
                     alpha=0.8,
                     label=LABELS[algorithm] if k == 0 else None,
                 )
-    for ax, name in zip(axes, ("hypervolume", "expected utility"), strict=True):
+    for ax, name in zip(axes, ("hypervolume", "expected utility", "commands delivered"), strict=True):
         ax.set_xlabel("environment steps")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=8, frameon=False)
     fig.suptitle(f"{ENV_LABELS.get(env, env)}: evaluation during training (one line per seed)")
-    return save(fig, out / f"{env}-curves.png")
+    fig.tight_layout(rect=(0, 0.06 * ((len(labels) + 2) // 3 + 1), 1, 1))
+    fig.savefig(out / f"{env}-curves.png", dpi=110)
+    plt.close(fig)
+    return out / f"{env}-curves.png"
 
 
 def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path:

@@ -4,7 +4,7 @@
    declares obs_dim 100,000 and hidden_dim 8,192: a 3.5 GB model), in a fresh interpreter, with
    this checkout's loader and, given --old-loader REF, with agent/checkpoint.py as of git REF.
 2. Seconds until a server's four rollout slots are free again after four websocket clients each
-   started a long rollout with frames (the bundled mountain car's longest front command at JPEG
+   started a long rollout with frames (the bundled lander-landings 1,000-step front command at JPEG
    quality 95, about 11 MB of messages) and then never read (`--send-timeout`, default 1 s).
 3. Seconds until a rollout paced at the slowest fps allowed (1) ends, truncated by the wall-clock
    limit (`--max-rollout-seconds`, default 2 s).
@@ -137,12 +137,15 @@ def non_reading_client(address: str, start: dict[str, Any]) -> socket.socket:
     return client
 
 
+LONG_EPISODE_CHECKPOINT = "lunar-lander-landings"  # the bundled checkpoint with a 1,000-step front episode
+
+
 def long_start(seed: int) -> dict[str, Any]:
-    points = json.loads((CHECKPOINTS / "mountain-car" / "front.json").read_text())["points"]
+    points = json.loads((CHECKPOINTS / LONG_EPISODE_CHECKPOINT / "front.json").read_text())["points"]
     point = max(points, key=lambda p: p["length"])
     return {
         "type": "start",
-        "checkpoint": "mountain-car",
+        "checkpoint": LONG_EPISODE_CHECKPOINT,
         "desired_return": point["desired_return"],
         "desired_horizon": int(point["desired_horizon"]),
         "frames": True,

@@ -201,16 +201,18 @@ def _health(address: str) -> dict[str, Any]:
 
 
 REPO = Path(__file__).resolve().parents[2]
+LONG_EPISODE_CHECKPOINT = "lunar-lander-landings"
+"""The bundled checkpoint with the longest front episode (a 1,000-step lander policy)."""
 
 
 def _long_frames_start(seed: int) -> dict[str, Any]:
-    """The bundled mountain car's longest front command, with frames: 600-odd steps and about
-    11 MB of messages at JPEG quality 95, more than the socket buffers hold."""
-    points = json.loads((REPO / "checkpoints" / "mountain-car" / "front.json").read_text())["points"]
+    """The bundled lander's longest front command, with frames: 1,000 steps and megabytes of
+    messages at JPEG quality 95, more than the socket buffers hold."""
+    points = json.loads((REPO / "checkpoints" / LONG_EPISODE_CHECKPOINT / "front.json").read_text())["points"]
     point = max(points, key=lambda p: p["length"])
     return {
         "type": "start",
-        "checkpoint": "mountain-car",
+        "checkpoint": LONG_EPISODE_CHECKPOINT,
         "desired_return": point["desired_return"],
         "desired_horizon": int(point["desired_horizon"]),
         "frames": True,
