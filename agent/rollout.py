@@ -110,13 +110,3 @@ def rollout_command(
         if terminated or truncated:
             return
 
-
-def episode_return(
-    policy: ActingPolicy, env: gym.Env, desired_return: np.ndarray, desired_horizon: float, seed: int | None = None
-) -> tuple[np.ndarray, int]:
-    """Run a whole rollout and return (achieved return, length)."""
-    accrued = np.zeros(policy.reward_dim)
-    length = 0
-    for record in rollout(policy, env, desired_return, desired_horizon, seed=seed):
-        accrued, length = record.accrued_return, record.t + 1
-    return accrued, length

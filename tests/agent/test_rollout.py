@@ -10,7 +10,8 @@ import pytest
 
 from agent.checkpoint import load_checkpoint
 from agent.command import Command
-from agent.rollout import episode_return, rollout, rollout_command
+from agent.evaluation import run_episode
+from agent.rollout import rollout, rollout_command
 
 
 def test_records_accumulate_rewards_and_count_the_command_down(ccdst_checkpoint: Path) -> None:
@@ -29,7 +30,7 @@ def test_records_accumulate_rewards_and_count_the_command_down(ccdst_checkpoint:
         np.testing.assert_allclose(record.desired_return, command, rtol=1e-6)
         assert record.desired_horizon == max(3 - (k + 1), 1)
         assert 0.0 <= record.action[0] <= 1.0
-    achieved, length = episode_return(checkpoint.policy, env, desired, 3, seed=0)
+    achieved, length = run_episode(checkpoint.policy, env, desired, 3, seed=0)
     np.testing.assert_array_equal(achieved, records[-1].accrued_return)
     assert length == len(records)
 

@@ -170,14 +170,14 @@ def test_clicking_a_point_ends_where_pcn_eval_says(
 
 
 def test_run_button_rolls_out_the_typed_command(view: ViserFrontView) -> None:
-    from agent.rollout import episode_return
+    from agent.evaluation import run_episode
 
     view.gui_returns[0].value, view.gui_returns[1].value = -3.0, 4.5
     view.gui_horizon.value, view.gui_seed.value = 3, 7
     trace = _finished(view.run_command())
     checkpoint = view.viewer.checkpoint
     env = checkpoint.make_env()
-    expected, length = episode_return(checkpoint.policy, env, np.array([-3.0, 4.5]), 3.0, seed=7)
+    expected, length = run_episode(checkpoint.policy, env, np.array([-3.0, 4.5]), 3.0, seed=7)
     env.close()
     np.testing.assert_allclose(trace.achieved_return, expected, atol=1e-6)
     assert (trace.length, trace.command.seed, trace.command.desired_horizon) == (length, 7, 3.0)
