@@ -9,7 +9,6 @@ tests take; by default they go to a temporary folder.
 from __future__ import annotations
 
 import os
-import shutil
 import socket
 import sys
 import threading
@@ -150,10 +149,3 @@ def screenshots(tmp_path_factory: pytest.TempPathFactory) -> Path:
         folder = Path(__file__).resolve().parents[2] / folder
     folder.mkdir(parents=True, exist_ok=True)
     return folder
-
-
-def copy_checkpoint(server: Server, source: str, name: str) -> None:
-    """A second copy of a checkpoint under another id (the registry picks it up without a restart)."""
-    target = server.checkpoints_dir / name
-    if not target.exists():
-        shutil.copytree(server.checkpoints_dir / source, target)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,3 +109,12 @@ def front_pixels(png: bytes) -> int:
     opacity over white: clearly more blue than red and green, which no grey axis or label is."""
     image = Image.open(io.BytesIO(png)).convert("RGB")
     return sum(1 for r, g, b in image.getdata() if b - r > 25 and b - g > 25 and r < 230)
+
+
+def copy_checkpoint(server: Server, source: str, name: str) -> None:
+    """A second copy of a checkpoint under another id (the registry picks it up without a restart).
+    It lives here, not in conftest.py: `from conftest import` finds tests/server's conftest when the
+    whole suite is collected."""
+    target = server.checkpoints_dir / name
+    if not target.exists():
+        shutil.copytree(server.checkpoints_dir / source, target)

@@ -232,7 +232,7 @@ def test_an_above_maximum_command_is_judged_against_what_the_policy_aims_for(pag
 
 
 def test_a_broken_checkpoint_is_marked_before_it_is_picked(page: Any, server: Server) -> None:
-    from conftest import copy_checkpoint
+    from e2e_helpers import copy_checkpoint
 
     copy_checkpoint(server, CCDST, "ccdst-broken")
     weights = server.checkpoints_dir / "ccdst-broken" / "model.safetensors"
