@@ -28,6 +28,7 @@ const state = {
   touched: false, // validate as the user types only after the first submit or edit
   maxHorizon: 2000,
   maxSeed: MAX_SEED,
+  maxAbsReturn: 1e9, // until the server's hello says (limits.max_abs_return)
 };
 
 const client = new RolloutClient({ url: defaultSocketUrl(token()) });
@@ -391,7 +392,11 @@ function parseNumber(text) {
   if (clean === "") return { error: "Enter a number." };
   if (!NUMBER.test(clean)) return { error: `“${text}” is not a number.` };
   const value = Number(clean);
-  if (!Number.isFinite(value) || Math.abs(value) > 1e9) return { error: "Too large: use a value between −1e9 and 1e9." };
+  const limit = state.maxAbsReturn;
+  if (!Number.isFinite(value) || Math.abs(value) > limit) {
+    const shown = limit.toExponential(0).replace("+", ""); // 1e9
+    return { error: `Too large: use a value between −${shown} and ${shown}.` };
+  }
   return { value };
 }
 
@@ -654,6 +659,7 @@ function wireClient() {
   client.on("hello", (hello) => {
     state.maxHorizon = hello.limits.max_horizon;
     state.maxSeed = hello.limits.max_seed ?? MAX_SEED;
+    state.maxAbsReturn = hello.limits.max_abs_return ?? state.maxAbsReturn;
     if (hello.protocol_version !== PROTOCOL.version) {
       banner.show("protocol", "error", `The server speaks rollout protocol version ${hello.protocol_version}, this page version ${PROTOCOL.version}. Reload the page (the server may have been upgraded).`, [{ label: "Reload", onClick: () => location.reload() }]);
     }

@@ -19,7 +19,8 @@ from server.protocol import DoneMessage, ErrorMessage, HelloMessage, Limits, Ste
 pytestmark = pytest.mark.e2e
 
 HELLO = HelloMessage(
-    server_version="test", limits=Limits(max_horizon=50, max_rollout_steps=500, max_episodes=100)
+    server_version="test",
+    limits=Limits(max_horizon=50, max_rollout_steps=500, max_episodes=100, max_abs_return=1000.0),
 ).model_dump_json()
 
 
@@ -132,6 +133,9 @@ def test_the_server_limit_from_hello_is_checked_inline(page: Any) -> None:
     page.fill("#horizon", "51")  # the scripted hello says at most 50
     page.click("#run-button")
     assert page.locator("#horizon-error").inner_text() == "At most 50 steps on this server."
+    page.fill("#return-0", "1500")  # and at most 1000 in magnitude for a return
+    page.click("#run-button")
+    assert page.locator("#return-0-error").inner_text() == "Too large: use a value between −1e3 and 1e3."
 
 
 def test_a_dropped_connection_is_reported_and_the_page_reconnects(page: Any) -> None:
