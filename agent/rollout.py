@@ -109,4 +109,3 @@ def rollout_command(
         t += 1
         if terminated or truncated:
             return
-
