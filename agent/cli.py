@@ -285,16 +285,17 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
         return 0
-    from agent.evaluation import FIDELITY_TOLERANCE, command_shortfall, objective_range
+    from agent.evaluation import FIDELITY_TOLERANCE, worst_shortfalls
 
     points = result["points"]
     lines = [f"{result['env']}: {len(points)} commands"]
-    desired_returns = np.array([p["desired_return"] for p in points], dtype=np.float64)
-    value_range = objective_range(desired_returns) if len(points) else np.ones(0)
-    for p in points:
+    shortfalls = np.zeros(0)
+    if points:
+        desired_returns = np.array([p["desired_return"] for p in points], dtype=np.float64)
+        shortfalls = worst_shortfalls(desired_returns, np.array([p["achieved_return"] for p in points]))
+    for p, worst in zip(points, shortfalls, strict=True):
         desired = ", ".join(f"{x:.2f}" for x in p["desired_return"])
         achieved = ", ".join(f"{x:.2f}" for x in p["achieved_return"])
-        worst = float(command_shortfall(p["desired_return"], p["achieved_return"], value_range).max())
         verdict = "delivered" if worst <= FIDELITY_TOLERANCE else f"short by {worst:.0%} of a range"
         lines.append(
             f"  desired ({desired}) in {p['desired_horizon']:.0f} steps -> achieved ({achieved}) "

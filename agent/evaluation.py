@@ -131,6 +131,21 @@ def command_shortfall(desired_return: np.ndarray, achieved_return: np.ndarray, v
     return np.maximum(desired - achieved, 0.0) / scale
 
 
+def worst_shortfalls(
+    desired_returns: np.ndarray, achieved_returns: np.ndarray, value_range: np.ndarray | None = None
+) -> np.ndarray:
+    """Each command's largest normalised shortfall over its objectives (ranges from the commands
+    themselves unless `value_range` is given); a command is delivered where it is within tolerance."""
+    desired = np.atleast_2d(np.asarray(desired_returns, dtype=np.float64))
+    achieved = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
+    if desired.shape != achieved.shape:
+        raise ValueError(f"desired {desired.shape} and achieved {achieved.shape} returns differ in shape")
+    if desired.shape[0] == 0:
+        return np.zeros(0)
+    scale = objective_range(desired) if value_range is None else np.asarray(value_range, dtype=np.float64)
+    return command_shortfall(desired, achieved, scale).max(axis=1)
+
+
 def fidelity(
     desired_returns: np.ndarray,
     achieved_returns: np.ndarray,
@@ -139,14 +154,9 @@ def fidelity(
 ) -> dict[str, float]:
     """`fidelity` (share of commands delivered within `tolerance` on every objective) and
     `mean_shortfall` (mean of each command's worst normalised shortfall) of a set of commands."""
-    desired = np.atleast_2d(np.asarray(desired_returns, dtype=np.float64))
-    achieved = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
-    if desired.shape != achieved.shape:
-        raise ValueError(f"desired {desired.shape} and achieved {achieved.shape} returns differ in shape")
-    if desired.shape[0] == 0:
+    worst = worst_shortfalls(desired_returns, achieved_returns, value_range)
+    if worst.size == 0:
         return {"fidelity": float("nan"), "mean_shortfall": float("nan")}
-    scale = objective_range(desired) if value_range is None else np.asarray(value_range, dtype=np.float64)
-    worst = command_shortfall(desired, achieved, scale).max(axis=1)
     return {"fidelity": float(np.mean(worst <= tolerance)), "mean_shortfall": float(np.mean(worst))}
 
 

@@ -143,8 +143,7 @@ class PCNTrainer:
         ):
             if values.shape != (size,):
                 raise ValueError(f"{name} needs {size} values for {config.env_id}, got {values.size}")
-        self.known_front = envs.known_front(config.env_id)
-        self.scorer = Scorer(self.ref_point, config.num_eval_weights, self.known_front)
+        self.scorer = Scorer(self.ref_point, config.num_eval_weights, envs.known_front(config.env_id))
 
         spec = ModelSpec(
             self.obs_dim,
@@ -162,7 +161,6 @@ class PCNTrainer:
             quantized=bins and config.quantize_actions,
         )
         self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
-        self.quantized = spec.quantized
         # fused Adam is a third faster than the default for these small CPU networks
         self.optimizer = torch.optim.Adam(
             self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
@@ -244,7 +242,7 @@ class PCNTrainer:
             )
             # What the environment executes; the unclipped noisy action stays the target with
             # clip_targets off (it equals the executed one otherwise).
-            if self.quantized:  # executed and stored as bin values, so the greedy policy can repeat them
+            if self.model.spec.quantized:  # executed and stored as bin values, so the greedy policy can repeat them
                 actions = self.model.quantize(actions)
             executed = actions
             if self.continuous and self.action_low is not None and not config.clip_targets:
