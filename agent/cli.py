@@ -202,18 +202,18 @@ def run_train(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     command = "pcn " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     callbacks: list[Any] = [ProgressCallback(config.total_timesteps, not args.no_progress)]
+    try:
+        # the trainer derives what the config leaves open (reference point, maximum return, scaling);
+        # a derivation that fails is one line naming the flag to pass, and records no run
+        trainer = PCNTrainer(config, callbacks, command=command)
+    except (TypeError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
     store = run_id = None
     if not args.no_store:
         store = RunStore(args.store)
-        run_id = store.create_run(config.env_id, config.to_dict(), run_id=args.run_id)
-        callbacks.append(StoreCallback(store, run_id))
+        run_id = store.create_run(config.env_id, trainer.config.to_dict(), run_id=args.run_id)
+        trainer.callbacks.append(StoreCallback(store, run_id))
         logger.info("run %s recorded in %s", run_id, args.store)
-    try:
-        trainer = PCNTrainer(config, callbacks, command=command)
-    except (TypeError, ValueError) as exc:
-        if store and run_id:
-            store.finish_run(run_id, "failed", error=str(exc))
-        raise CLIError(str(exc)) from None
 
     def request_stop(signum: int, frame: Any) -> None:
         logger.warning("signal %d: stopping after this iteration and saving the checkpoint", signum)

@@ -100,7 +100,7 @@ function sources() {
     list.push({ key: `base:${b.id}`, label: b.label ?? b.id, sub: b.algorithm ?? "baseline", title: b.source, names: b.objective_names, points: b.points, metrics, kind: "baseline" });
   }
   const known = list.map((s) => s.summary && state.fronts.get(s.summary.id)?.true_front).find(Boolean);
-  if (known) list.push({ key: "known", label: "Best possible (known front)", sub: "from the task's geometry", names: list[0]?.names, points: known, kind: "known" });
+  if (known) list.push({ key: "known", label: "Best possible (known front)", sub: "the environment's true front", names: list[0]?.names, points: known, kind: "known" });
   list.forEach((s, k) => (s.color = s.kind === "known" ? COLORS.known : seriesColor(k)));
   return list;
 }

@@ -90,7 +90,11 @@ class CheckpointFront(_Out):
     ref_point: list[JsonFloat]
     points: list[FrontPointOut]
     true_front: list[list[JsonFloat]] | None = Field(
-        default=None, description="the environment's known Pareto front, where one is known (CCDST)"
+        default=None,
+        description=(
+            "the environment's true Pareto front, where one is known (CCDST's from its geometry; "
+            "mo-gymnasium's Deep Sea Treasure and Minecart from their pareto_front)"
+        ),
     )
 
 

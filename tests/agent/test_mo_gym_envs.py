@@ -15,6 +15,7 @@ import agent.envs as envs
 from agent.cli import main
 from agent.config import PRESETS, preset_config
 from agent.envs.mo_gym import return_bounds
+from agent.store import RunStore
 
 
 def _make(env_id: str):
@@ -75,14 +76,18 @@ def test_defaults_derived_from_the_reward_space_and_time_limit() -> None:
 
 def test_a_value_that_cannot_be_derived_names_its_flag(tmp_path: Path, capsys) -> None:
     # water-reservoir-v0: rewards unbounded below and no time limit, no preset
+    store = tmp_path / "store.sqlite"
     argv = ["train", "--env", "water-reservoir-v0", "--steps", "100", "--out", str(tmp_path / "c")]
-    argv += ["--no-store", "--no-progress"]
+    argv += ["--store", str(store), "--no-progress"]
     code = main(argv)
     err = capsys.readouterr().err.strip()
     assert code == 2 and "--max-return" in err and len(err.splitlines()) == 1, err
     code = main([*argv, "--max-return", "0,0", "--scaling-factor", "0.01,0.01,0.01"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and "--ref-point" in err, err
+    # nothing was trained, so nothing is recorded (the store may not even exist)
+    assert not store.exists() or RunStore(store).list_runs() == []
+    assert not (tmp_path / "c").exists()
 
 
 # --------------------------------------------------------------------------- known fronts

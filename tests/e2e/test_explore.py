@@ -175,7 +175,8 @@ def test_four_objectives_get_parallel_coordinates_and_a_scatter_matrix(
 
 
 def test_three_objectives_draw_a_3d_scatter_and_projections(page: Any) -> None:
-    """No bundled env has three objectives, so the page's own plot functions draw a synthetic front."""
+    """The browser tests' tiny checkpoints have no three-objective env (the bundled hopper needs MuJoCo and
+    minutes of training), so the page's own plot functions draw a synthetic front."""
     open_explore(page)
     drawn = page.evaluate(
         """async () => {
