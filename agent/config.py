@@ -121,6 +121,11 @@ class PCNConfig:
     """Step at which the linear decay reaches the floor (0: constant noise_start)."""
     min_exploration_ratio: float = 0.0
     """Floor of the decayed noise ratio."""
+    greedy_episodes: int = 0
+    """How many of each iteration's `num_step_episodes` episodes are collected without exploration
+    noise: the greedy policy on its command, as evaluation rolls it out. Their returns are outcomes the
+    policy can repeat, so where one of them is non-dominated the front's command for it is one the
+    policy delivers, and fitting it fits the policy's own behaviour (0: every episode is noisy)."""
     noise_beta: float = 1.0
     """Spectral exponent of coloured noise (1 pink, 2 red, 0 white); used by the pink strategy."""
     random_episodes_noise: WarmupNoise = "uniform"
@@ -174,6 +179,11 @@ class PCNConfig:
             raise ValueError("gamma must be in [0, 1]")
         if self.eval_command_samples < 0:
             raise ValueError(f"eval_command_samples must be >= 0, got {self.eval_command_samples}")
+        if not 0 <= self.greedy_episodes <= self.num_step_episodes:
+            raise ValueError(
+                f"greedy_episodes must be in [0, num_step_episodes={self.num_step_episodes}], "
+                f"got {self.greedy_episodes}"
+            )
         if not 0.0 <= self.front_fraction <= 1.0:
             raise ValueError(f"front_fraction must be in [0, 1], got {self.front_fraction}")
         if not 0.0 <= self.ema_decay < 1.0:

@@ -296,14 +296,24 @@ class PCNTrainer:
                 torch.from_numpy(desired_horizon).reshape(-1, 1),
             )
             out = (self.acting_model.greedy(out) if self.continuous else out).numpy()
+        # The first `greedy_episodes` environments act greedily, as evaluation does (noise is drawn
+        # for every row and discarded for those).
+        greedy = env_indices < self.config.greedy_episodes
         if self.exploration is not None:
-            return self.exploration.perturb(out, ratio, env_indices, timesteps, clip=self.config.clip_targets)
+            noisy = self.exploration.perturb(out, ratio, env_indices, timesteps, clip=self.config.clip_targets)
+            if greedy.any():
+                plain = out[greedy]
+                if self.config.clip_targets and self.action_low is not None:
+                    plain = np.clip(plain, self.action_low, self.action_high)
+                noisy[greedy] = plain
+            return noisy
         # Discrete: sample from the softmax, as in the original PCN.
         logits = out - out.max(axis=1, keepdims=True)
         probs = np.exp(logits)
         probs /= probs.sum(axis=1, keepdims=True)
         u = self.rng.random((probs.shape[0], 1))
-        return np.minimum((probs.cumsum(axis=1) < u).sum(axis=1), self.action_dim - 1)
+        sampled = np.minimum((probs.cumsum(axis=1) < u).sum(axis=1), self.action_dim - 1)
+        return np.where(greedy, out.argmax(axis=1), sampled)
 
     # ------------------------------------------------------------------ learning
     def update(self) -> float:

@@ -303,3 +303,44 @@ def test_one_command_per_episode_or_one_for_the_whole_iteration() -> None:
         distinct = len({tuple(r) for r in returns.tolist()})
         assert (distinct > 1) if per_episode else (distinct == 1 and len(set(horizons.tolist())) == 1)
         trainer.close()
+
+
+def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None:
+    """The first `greedy_episodes` environments collect exactly what evaluation would roll out for
+    their commands (CCDST resets to the origin, so a greedy episode is a function of its command);
+    the others, under pure uniform noise, do not."""
+    from agent.evaluation import run_episode
+
+    def collected(greedy_episodes: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        trainer = tiny_trainer(
+            noise_strategy="mix", noise_start=1.0, exploration_cutoff=0, greedy_episodes=greedy_episodes
+        )
+        trainer.collect(trainer.num_envs, commands=None)
+        for _ in range(30):
+            trainer.update()
+        rng = np.random.default_rng(3)
+        commands = (
+            np.column_stack([-rng.integers(1, 6, trainer.num_envs), rng.uniform(1, 6, trainer.num_envs)]).astype(
+                np.float32
+            ),
+            rng.integers(1, 7, trainer.num_envs).astype(np.float32),
+        )
+        returns = trainer.collect(trainer.num_envs, commands)
+        expected = [
+            run_episode(trainer.policy, trainer.eval_env, commands[0][i], float(commands[1][i]))[0]
+            for i in range(trainer.num_envs)
+        ]
+        trainer.close()
+        return [np.asarray(r) for r in returns], expected
+
+    returns, expected = collected(3)
+    for i in range(3):
+        np.testing.assert_allclose(returns[i], expected[i], atol=1e-5)
+    assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(3, 10)) >= 5
+    returns, expected = collected(0)
+    assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(10)) >= 8
+
+
+def test_greedy_episodes_are_bounded_by_the_episodes_per_iteration() -> None:
+    with pytest.raises(ValueError, match="greedy_episodes"):
+        preset_config("ccdst-v0", greedy_episodes=11).validate()
