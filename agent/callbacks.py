@@ -9,6 +9,7 @@ TensorBoard would be imported lazily inside their callback and are off by defaul
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Iterable
@@ -18,11 +19,15 @@ from agent.store import RunStore
 
 if TYPE_CHECKING:
     from agent.config import PCNConfig
+    from agent.kept_evaluations import EvaluationKeeper
+    from agent.model import PCNModel
 
 TrainRow = tuple[int, dict[str, float]]
 """(step, training metrics) of one iteration."""
 EvalRow = tuple[int, dict[str, float], list[dict[str, Any]]]
 """(step, indicators, front points) of one evaluation."""
+logger = logging.getLogger(__name__)
+
 KEPT_STEP = "eval/kept_step"
 """The step of the evaluation a keep_best run returned, logged at the run's last step."""
 
@@ -38,6 +43,12 @@ class Callback:
 
     def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
         """After each evaluation of the learned front: its indicators and its points."""
+
+    def on_evaluated_network(
+        self, step: int, model: PCNModel, meta: dict[str, Any], points: list[dict[str, Any]]
+    ) -> None:
+        """After each evaluation, before `on_evaluation`: the network just evaluated and the checkpoint
+        metadata describing it (what `agent.checkpoint.save_checkpoint` takes), valid during the call."""
 
     def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         """Once, with status finished, stopped or failed; `kept_step` is the step of the evaluation
@@ -65,7 +76,8 @@ def record_run_rows(
 
 
 class StoreCallback(Callback):
-    """Writes metrics and fronts into the run store, batching training metrics to a few writes a second."""
+    """Writes metrics and fronts into the run store, batching training metrics to a few writes a second,
+    and keeps each evaluation's network in the run's folder next to the store (`agent.kept_evaluations`)."""
 
     def __init__(self, store: RunStore, run_id: str, flush_seconds: float = 0.5) -> None:
         self.store = store
@@ -73,6 +85,25 @@ class StoreCallback(Callback):
         self.flush_seconds = flush_seconds
         self._pending: list[TrainRow] = []
         self._last_flush = -math.inf  # the first row goes out at once (monotonic time may start near 0)
+        self.keeper: EvaluationKeeper | None = None
+
+    def on_train_start(self, config: PCNConfig) -> None:
+        from agent.kept_evaluations import EvaluationKeeper, evaluations_dir  # torch: only when training
+
+        try:
+            self.keeper = EvaluationKeeper(evaluations_dir(self.store.path, self.run_id), config.keep_evaluations)
+        except ValueError as exc:  # a run id that cannot name a folder: its evaluations are not kept
+            logger.warning("not keeping evaluations: %s", exc)
+
+    def on_evaluated_network(
+        self, step: int, model: PCNModel, meta: dict[str, Any], points: list[dict[str, Any]]
+    ) -> None:
+        if self.keeper is None:
+            return
+        try:
+            self.keeper.keep(step, model, meta, points)
+        except OSError as exc:  # a full disk must not end the training run
+            logger.warning("could not keep the evaluation at step %d: %s", step, exc)
 
     def _flush(self) -> None:
         record_run_rows(self.store, self.run_id, train=self._pending)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.callbacks import Callback
 from agent.config import PRESETS, PCNConfig, field_docs, field_types, preset_config
 from agent.store import DEFAULT_STORE
 
@@ -169,7 +170,7 @@ def config_from_args(args: argparse.Namespace) -> PCNConfig:
         raise CLIError(str(exc)) from None
 
 
-class ProgressCallback:
+class ProgressCallback(Callback):
     """A tqdm bar over environment steps showing steps/s, hypervolume and loss."""
 
     def __init__(self, total: int, enabled: bool) -> None:

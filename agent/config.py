@@ -140,6 +140,9 @@ class PCNConfig:
     """Keep the best evaluation's policy (by hypervolume) and its commands as the run's result rather
     than the last one's, as PGMORL keeps its archive. The evaluations' environment steps then count
     towards `total_timesteps`, since they decide what the run returns."""
+    keep_evaluations: int = 20
+    """Evaluations whose networks a recorded run keeps, for time travel (next to the run store, in
+    runs/<run id>/evals/<step>/); past it old ones are thinned evenly (0: keep none)."""
     eval_command_samples: int = 0
     """Extra commands per evaluation, drawn the way training draws its commands (a top
     non-dominated return with one objective raised by up to one standard deviation); those whose
@@ -177,6 +180,8 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
+        if self.keep_evaluations < 0:
+            raise ValueError(f"keep_evaluations must be >= 0, got {self.keep_evaluations}")
         if self.eval_command_samples < 0:
             raise ValueError(f"eval_command_samples must be >= 0, got {self.eval_command_samples}")
         if not 0 <= self.greedy_episodes <= self.num_step_episodes:

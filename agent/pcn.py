@@ -471,6 +471,9 @@ class PCNTrainer:
         metrics, points = self.evaluate()
         self.last_eval_step = self.global_step  # after evaluate, which may count its steps (keep_best)
         logger.info("step %d: %s", self.global_step, {k: round(v, 3) for k, v in metrics.items()})
+        meta = self.checkpoint_meta()
+        for callback in self.callbacks:  # first: a front the store shows has its network kept already
+            callback.on_evaluated_network(self.global_step, self.acting_model, meta, points)
         for callback in self.callbacks:
             callback.on_evaluation(self.global_step, metrics, points)
 
@@ -507,8 +510,12 @@ class PCNTrainer:
         """Write a checkpoint folder with the last evaluation's front (evaluating first if none)."""
         if not self.last_points:
             self.evaluate()
+        return ckpt.save_checkpoint(path, self.acting_model, self.checkpoint_meta(wall_time), self.last_points)
+
+    def checkpoint_meta(self, wall_time: float | None = None) -> dict[str, Any]:
+        """The checkpoint metadata of the acting network as of now (with the last evaluation's metrics)."""
         env = self.envs[0]
-        meta = {
+        return {
             "env": {"id": self.config.env_id, "kwargs": self.config.env_kwargs},
             "spaces": ckpt.describe_spaces(env, objective_names(self.config.env_id, self.reward_dim)),
             "scaling_factor": [float(x) for x in self.model.scaling_factor.tolist()],
@@ -521,7 +528,6 @@ class PCNTrainer:
             "command": self.command,
             "metrics": {k: (float(v) if math.isfinite(v) else None) for k, v in self.last_eval.items()},
         }
-        return ckpt.save_checkpoint(path, self.acting_model, meta, self.last_points)
 
     def close(self) -> None:
         for env in [*self.envs, self.eval_env]:
