@@ -359,6 +359,11 @@ export const PROTOCOL = {
         "default": 300.0,
         "description": "wall-clock seconds after which a streamed rollout is truncated",
         "type": "number"
+      },
+      "max_reliability_runs": {
+        "default": 100,
+        "description": "most runs of one reliability request (POST .../reliability)",
+        "type": "integer"
       }
     }
   },

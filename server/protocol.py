@@ -41,6 +41,7 @@ from typing import Annotated, Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from agent.command import MAX_COMMAND_VALUE
+from agent.reliability import MAX_RUNS as MAX_RELIABILITY_RUNS
 from server.jsonsafe import MAX_OBJECTIVES, MAX_SEED, CommandValue, Horizon, JsonFloat
 
 PROTOCOL_VERSION = 3
@@ -129,6 +130,9 @@ class Limits(_Message):
     max_rollout_seconds: float = Field(
         default=300.0, description="wall-clock seconds after which a streamed rollout is truncated"
     )
+    max_reliability_runs: int = Field(
+        default=MAX_RELIABILITY_RUNS, description="most runs of one reliability request (POST .../reliability)"
+    )
 
 
 class HelloMessage(_Message):
@@ -197,6 +201,76 @@ class ErrorMessage(_Message):
 ServerMessage = Annotated[
     HelloMessage | StepsMessage | FrameMessage | DoneMessage | ErrorMessage, Field(discriminator="type")
 ]
+
+# ----------------------------------------------------------------------------- REST: reliability
+# POST /api/checkpoints/{id}/reliability runs one command `runs` times (seeds seed, seed + 1, ...)
+# through agent.reliability and counts how often each condition held; GET the same path for the
+# task's preset conditions. Defined here, beside the websocket's messages, so every wire shape has
+# one definition.
+Comparison = Literal[">", ">=", "<", "<="]
+MAX_CONDITIONS = 8
+
+
+class ReliabilityCondition(_Message):
+    """A bound on one outcome of each run: an objective's achieved return (0-based `objective`), or
+    with `objective` null the episode's length in steps."""
+
+    objective: int | None = Field(ge=0, lt=MAX_OBJECTIVES, description="objective index (null: the length)")
+    comparison: Comparison
+    threshold: CommandValue
+    label: str = Field(default="", max_length=80, description='what a person calls it ("lands")')
+
+
+class ReliabilityRequest(_Message):
+    """Run one command `runs` times."""
+
+    desired_return: list[CommandValue] = Field(min_length=1, max_length=MAX_OBJECTIVES)
+    desired_horizon: Horizon
+    seed: int | None = Field(
+        default=0, ge=0, le=MAX_SEED, description="seed of the first run; run k uses seed + k (null: random)"
+    )
+    runs: int = Field(ge=1, description="how many runs (at most limits.max_reliability_runs)")
+    conditions: list[ReliabilityCondition] = Field(default_factory=list, max_length=MAX_CONDITIONS)
+
+
+class ReliabilityRun(_Message):
+    """One run: its seed, what it achieved, and per condition (in request order) whether it held."""
+
+    seed: int | None
+    achieved_return: list[JsonFloat]
+    length: int
+    held: list[bool]
+
+
+class ConditionCount(ReliabilityCondition):
+    """A condition of the request with its description and the number of runs it held in."""
+
+    description: str = Field(description='e.g. "lands (landing > 0)" or "time > -150"')
+    held: int
+    runs: int
+
+
+class ReliabilityResult(_Message):
+    """The runs of one command and how reliably each condition held."""
+
+    checkpoint: str
+    desired_return: list[JsonFloat]
+    desired_horizon: int
+    runs: list[ReliabilityRun]
+    conditions: list[ConditionCount]
+    identical: bool = Field(description="every run achieved exactly the same return in the same steps")
+    deterministic_env: bool = Field(description="the task has no randomness a seed could change")
+
+
+class ReliabilityInfo(_Message):
+    """What a reliability request can ask of a checkpoint: its task's preset conditions."""
+
+    checkpoint: str
+    env_id: str
+    deterministic_env: bool
+    max_runs: int
+    preset_conditions: list[ReliabilityCondition]
+
 
 CLIENT_MESSAGES: tuple[type[_Message], ...] = (StartMessage, StopMessage)
 SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepsMessage, FrameMessage, DoneMessage, ErrorMessage)

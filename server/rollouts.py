@@ -95,6 +95,11 @@ class RolloutRunner:
             self._release()
             raise RolloutBusyError("the server is shutting down") from None
 
+    async def call(self, work: Callable[..., T], *args: Any) -> T:
+        """Run `work(*args)` in a rollout slot (RolloutBusyError when none is free), e.g. a
+        reliability request's runs."""
+        return await asyncio.wrap_future(self._submit(work, *args))
+
     async def episodes(
         self, checkpoint: Checkpoint, command: Command, seed: int | None, count: int
     ) -> list[EpisodeResult]:
