@@ -14,6 +14,14 @@ iteration, buffer 100, one torch thread) and the same step budget:
 Each is repeated `--repeats` times; medians and ratios are printed. Usage:
 
     .venv/bin/python bench/train_throughput.py --steps 30000 --repeats 3
+
+With `--whole-process` each run is instead a fresh process timed from start to exit, imports,
+environment set-up, the final evaluation and writing the result included: `pcn train` itself (with the
+hyperparameters above as flags, `--no-store`, the checkpoint written to a temporary folder) against a
+child of this script that runs morl-baselines' PCN as shipped. The two alternate run by run (ours,
+theirs, ours, ...), so a change in the machine's load falls on both:
+
+    .venv/bin/python bench/train_throughput.py --whole-process --steps 100000 --repeats 3
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ import io
 import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -134,6 +144,53 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
     return agent_.global_step / elapsed
 
 
+def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:
+    """`pcn train` with this benchmark's hyperparameters, as a user would type it."""
+    flags = {
+        "env": ENV_ID,
+        "steps": steps,
+        "seed": seed,
+        "eval-every": 0,
+        "max-return": ",".join(str(x) for x in MAX_RETURN),
+        "scaling-factor": ",".join(str(x) for x in SCALING),
+        "noise-strategy": "gaussian",
+        "noise-start": 0.1,
+        "exploration-cutoff": 0,
+        "sample-by": "episode",
+        "front-fraction": 0.0,
+        "torch-threads": 1,
+        **{name.replace("_", "-"): value for name, value in HYPER.items()},
+        "out": out,
+    }
+    pcn = Path(sys.executable).with_name("pcn")
+    return [str(pcn), "train", *[f"--{k}={v}" for k, v in flags.items()], "--no-store", "--no-progress"]
+
+
+def timed_process(argv: list[str]) -> float:
+    """Wall seconds from starting `argv` to its exit (it must succeed)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    start = time.perf_counter()
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    return time.perf_counter() - start
+
+
+def whole_processes(steps: int, repeats: int) -> dict[str, float]:
+    ours: list[float] = []
+    theirs: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(repeats):
+            ours.append(steps / timed_process(pcn_train_argv(steps, seed, Path(tmp) / f"ck{seed}")))
+            child = [sys.executable, __file__, "--child-morl", "--steps", str(steps), "--seed", str(seed)]
+            theirs.append(steps / timed_process(child))
+            print(f"seed {seed}: pcn train {ours[-1]:.0f} steps/s, morl-baselines PCN {theirs[-1]:.0f} steps/s")
+    figures = {"ours": statistics.median(ours), "morl_baselines": statistics.median(theirs)}
+    figures["ours_vs_morl_baselines"] = figures["ours"] / figures["morl_baselines"]
+    print(f"pcn train (whole process)                median {figures['ours']:9.0f} steps/s")
+    print(f"morl-baselines PCN (whole process)       median {figures['morl_baselines']:9.0f} steps/s")
+    print(f"ratio pcn-explorer / morl-baselines (whole processes): {figures['ours_vs_morl_baselines']:.1f}x")
+    return figures
+
+
 def measure(name: str, run: Callable[[int, int], float], steps: int, repeats: int) -> float:
     rates = [run(steps, seed) for seed in range(repeats)]
     median = statistics.median(rates)
@@ -146,8 +203,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30_000, help="environment steps per run")
     parser.add_argument("--repeats", type=int, default=3, help="runs per contender (seeds 0..repeats-1)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    parser.add_argument("--whole-process", action="store_true", help="time fresh processes, start to exit")
+    parser.add_argument("--child-morl", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.child_morl:  # one run of morl-baselines' PCN as shipped, for --whole-process
+        morl_baselines_pcn(args.steps, args.seed, training_only=False)
+        return
+    if args.whole_process:
+        print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, whole processes", flush=True)
+        figures = {"steps": args.steps, "repeats": args.repeats, **whole_processes(args.steps, args.repeats)}
+        if args.json:
+            args.json.write_text(json.dumps(figures, indent=2))
+        return
     print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, torch threads 1", flush=True)
     random_rate = measure("random-action stepping", random_stepping, args.steps, args.repeats)
     ours = measure("pcn-explorer PCN", this_pcn, args.steps, args.repeats)
