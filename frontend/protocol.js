@@ -364,6 +364,16 @@ export const PROTOCOL = {
         "default": 100,
         "description": "most runs of one reliability request (POST .../reliability)",
         "type": "integer"
+      },
+      "max_map_cells": {
+        "default": 900,
+        "description": "most cells (columns x rows) of one outcome map (POST .../outcome-map)",
+        "type": "integer"
+      },
+      "max_run_steps": {
+        "default": 100000000,
+        "description": "largest steps of a training run started with POST /api/runs",
+        "type": "integer"
       }
     }
   },
@@ -382,7 +392,290 @@ export const PROTOCOL = {
     "terminated",
     "truncated",
     "stopped"
-  ]
+  ],
+  "outcome_map": {
+    "request": {
+      "x_objective": {
+        "default": 0,
+        "exclusiveMaximum": 64,
+        "minimum": 0,
+        "type": "integer"
+      },
+      "y_objective": {
+        "default": 1,
+        "exclusiveMaximum": 64,
+        "minimum": 0,
+        "type": "integer"
+      },
+      "columns": {
+        "default": 20,
+        "maximum": 450,
+        "minimum": 2,
+        "type": "integer"
+      },
+      "rows": {
+        "default": 20,
+        "maximum": 450,
+        "minimum": 2,
+        "type": "integer"
+      },
+      "x_range": {
+        "anyOf": [
+          {
+            "items": {
+              "maximum": 1000000000.0,
+              "minimum": -1000000000.0,
+              "type": "number"
+            },
+            "maxItems": 2,
+            "minItems": 2,
+            "type": "array"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "[low, high] desired return on x (null: the front's, 10% wider)"
+      },
+      "y_range": {
+        "anyOf": [
+          {
+            "items": {
+              "maximum": 1000000000.0,
+              "minimum": -1000000000.0,
+              "type": "number"
+            },
+            "maxItems": 2,
+            "minItems": 2,
+            "type": "array"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "as x_range, on y"
+      },
+      "held_point": {
+        "default": 0,
+        "description": "front point whose command holds the objectives off the axes",
+        "minimum": 0,
+        "type": "integer"
+      },
+      "held_return": {
+        "anyOf": [
+          {
+            "items": {
+              "maximum": 1000000000.0,
+              "minimum": -1000000000.0,
+              "type": "number"
+            },
+            "maxItems": 64,
+            "minItems": 1,
+            "type": "array"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "the held values, one per objective (the axes' entries are ignored); overrides held_point"
+      },
+      "desired_horizon": {
+        "anyOf": [
+          {
+            "description": "desired horizon: a positive integer number of steps",
+            "minimum": 1,
+            "type": "integer"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": null,
+        "description": "every cell's horizon (null: that of the front command nearest the cell)"
+      },
+      "seed": {
+        "anyOf": [
+          {
+            "maximum": 2147483647,
+            "minimum": 0,
+            "type": "integer"
+          },
+          {
+            "type": "null"
+          }
+        ],
+        "default": 0,
+        "description": "every cell's environment seed"
+      }
+    },
+    "messages": {
+      "map": {
+        "checkpoint": {
+          "type": "string"
+        },
+        "x_objective": {
+          "type": "integer"
+        },
+        "y_objective": {
+          "type": "integer"
+        },
+        "x_values": {
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "y_values": {
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "held_return": {
+          "description": "the first cell's command: the held values, and the axes' lows",
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "value_range": {
+          "description": "per objective, the scale of the shortfall (the front's spread)",
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "tolerance": {
+          "description": "a cell whose shortfall is at most this delivered its command (fidelity)",
+          "type": "number"
+        },
+        "cells": {
+          "type": "integer"
+        },
+        "cached": {
+          "description": "the map was computed before and is served from the cache",
+          "type": "boolean"
+        }
+      },
+      "map_cells": {
+        "cells": {
+          "items": {
+            "record": "cell"
+          },
+          "type": "array"
+        },
+        "finished": {
+          "description": "cells finished so far, these included",
+          "type": "integer"
+        }
+      },
+      "map_done": {
+        "cells": {
+          "type": "integer"
+        },
+        "seconds": {
+          "description": "wall-clock seconds the rollouts took (0 when cached)",
+          "type": "number"
+        },
+        "cached": {
+          "type": "boolean"
+        }
+      },
+      "map_error": {
+        "message": {
+          "type": "string"
+        }
+      }
+    },
+    "records": {
+      "cell": {
+        "index": {
+          "description": "row * columns + column",
+          "type": "integer"
+        },
+        "column": {
+          "type": "integer"
+        },
+        "row": {
+          "type": "integer"
+        },
+        "desired_return": {
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "desired_horizon": {
+          "type": "integer"
+        },
+        "achieved_return": {
+          "items": {
+            "anyOf": [
+              {
+                "type": "number"
+              },
+              {
+                "type": "null"
+              }
+            ]
+          },
+          "type": "array"
+        },
+        "length": {
+          "type": "integer"
+        },
+        "shortfall": {
+          "anyOf": [
+            {
+              "type": "number"
+            },
+            {
+              "type": "null"
+            }
+          ],
+          "description": "worst normalised shortfall over the objectives (agent.evaluation.worst_shortfalls on value_range)"
+        }
+      }
+    }
+  }
 };
 // END GENERATED PROTOCOL
 

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic.json_schema import models_json_schema
 
 from agent.command import MAX_COMMAND_VALUE
 from agent.reliability import MAX_RUNS as MAX_RELIABILITY_RUNS
@@ -48,6 +49,8 @@ PROTOCOL_VERSION = 3
 MAX_MESSAGE_BYTES = 64 * 1024  # of a client message
 MAX_STEPS_PER_MESSAGE = 64
 MAX_STEP_DELAY = 0.02  # seconds a ready step may wait for others to share its message
+MAX_MAP_CELLS = 900  # of one outcome map (30 x 30): each cell is an episode, all in one rollout slot
+MAX_RUN_STEPS = 100_000_000  # largest budget of a training run started from the dashboard (POST /api/runs)
 
 ErrorCode = Literal[
     "bad_json",  # the frame is not a JSON object (or not text)
@@ -132,6 +135,12 @@ class Limits(_Message):
     )
     max_reliability_runs: int = Field(
         default=MAX_RELIABILITY_RUNS, description="most runs of one reliability request (POST .../reliability)"
+    )
+    max_map_cells: int = Field(
+        default=MAX_MAP_CELLS, description="most cells (columns x rows) of one outcome map (POST .../outcome-map)"
+    )
+    max_run_steps: int = Field(
+        default=MAX_RUN_STEPS, description="largest steps of a training run started with POST /api/runs"
     )
 
 
@@ -272,6 +281,96 @@ class ReliabilityInfo(_Message):
     preset_conditions: list[ReliabilityCondition]
 
 
+# ----------------------------------------------------------------------------- REST: outcome map
+# POST /api/checkpoints/{id}/outcome-map rolls a grid of commands out once each (agent/outcome_map.py)
+# and streams the result as newline-delimited JSON, one of these messages a line: `map` (the grid),
+# `map_cells` (cells as their episodes end, in no particular order), then `map_done` or, if the
+# rollouts fail part-way, `map_error`. Errors before the first line are ordinary JSON error responses.
+class OutcomeMapRequest(_Message):
+    """A grid of commands: two objectives spanned (x across, y up), the others held."""
+
+    x_objective: int = Field(default=0, ge=0, lt=MAX_OBJECTIVES)
+    y_objective: int = Field(default=1, ge=0, lt=MAX_OBJECTIVES)
+    columns: int = Field(default=20, ge=2, le=MAX_MAP_CELLS // 2)
+    rows: int = Field(default=20, ge=2, le=MAX_MAP_CELLS // 2)
+    x_range: list[CommandValue] | None = Field(
+        default=None,
+        min_length=2,
+        max_length=2,
+        description="[low, high] desired return on x (null: the front's, 10% wider)",
+    )
+    y_range: list[CommandValue] | None = Field(default=None, min_length=2, max_length=2, description="as x_range, on y")
+    held_point: int = Field(default=0, ge=0, description="front point whose command holds the objectives off the axes")
+    held_return: list[CommandValue] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=MAX_OBJECTIVES,
+        description="the held values, one per objective (the axes' entries are ignored); overrides held_point",
+    )
+    desired_horizon: Horizon | None = Field(
+        default=None, description="every cell's horizon (null: that of the front command nearest the cell)"
+    )
+    seed: int | None = Field(default=0, ge=0, le=MAX_SEED, description="every cell's environment seed")
+
+
+class MapCell(_Message):
+    """One cell's command and what its episode achieved."""
+
+    index: int = Field(description="row * columns + column")
+    column: int
+    row: int
+    desired_return: list[JsonFloat]
+    desired_horizon: int
+    achieved_return: list[JsonFloat]
+    length: int
+    shortfall: JsonFloat = Field(
+        description="worst normalised shortfall over the objectives (agent.evaluation.worst_shortfalls on value_range)"
+    )
+
+
+class MapMessage(_Message):
+    """The first line: the grid the cells will fill."""
+
+    type: Literal["map"] = "map"
+    checkpoint: str
+    x_objective: int
+    y_objective: int
+    x_values: list[JsonFloat]
+    y_values: list[JsonFloat]
+    held_return: list[JsonFloat] = Field(description="the first cell's command: the held values, and the axes' lows")
+    value_range: list[JsonFloat] = Field(description="per objective, the scale of the shortfall (the front's spread)")
+    tolerance: float = Field(description="a cell whose shortfall is at most this delivered its command (fidelity)")
+    cells: int
+    cached: bool = Field(description="the map was computed before and is served from the cache")
+
+
+class MapCellsMessage(_Message):
+    """Cells whose episodes have ended."""
+
+    type: Literal["map_cells"] = "map_cells"
+    cells: list[MapCell]
+    finished: int = Field(description="cells finished so far, these included")
+
+
+class MapDoneMessage(_Message):
+    """The last line of a complete map."""
+
+    type: Literal["map_done"] = "map_done"
+    cells: int
+    seconds: float = Field(description="wall-clock seconds the rollouts took (0 when cached)")
+    cached: bool
+
+
+class MapErrorMessage(_Message):
+    """The rollouts failed part-way; the map is incomplete (and not cached)."""
+
+    type: Literal["map_error"] = "map_error"
+    message: str
+
+
+MAP_MESSAGES: tuple[type[_Message], ...] = (MapMessage, MapCellsMessage, MapDoneMessage, MapErrorMessage)
+
+
 CLIENT_MESSAGES: tuple[type[_Message], ...] = (StartMessage, StopMessage)
 SERVER_MESSAGES: tuple[type[_Message], ...] = (HelloMessage, StepsMessage, FrameMessage, DoneMessage, ErrorMessage)
 # Objects nested in messages (by name): their fields are part of the protocol too.
@@ -348,9 +447,11 @@ END_MARKER = "// END GENERATED PROTOCOL"
 _GENERATED_BLOCK = re.compile(rf"^{re.escape(BEGIN_MARKER)}.*?^{re.escape(END_MARKER)}$", re.S | re.M)
 
 
-def _field_schemas(model: type[BaseModel], schema: dict[str, Any]) -> dict[str, Any]:
+def _field_schemas(
+    model: type[BaseModel], schema: dict[str, Any], records: dict[str, type[_Message]] = RECORDS
+) -> dict[str, Any]:
     """A message's fields (not `type`) as in the JSON schema, with nested records named, not referenced."""
-    record_names = {cls.__name__: name for name, cls in RECORDS.items()}
+    record_names = {cls.__name__: name for name, cls in records.items()}
 
     def resolve(node: Any) -> Any:
         if isinstance(node, dict):
@@ -363,6 +464,18 @@ def _field_schemas(model: type[BaseModel], schema: dict[str, Any]) -> dict[str, 
 
     definition = schema["$defs"][model.__name__]
     return {name: resolve(field) for name, field in definition["properties"].items() if name != "type"}
+
+
+def _outcome_map_description() -> dict[str, Any]:
+    """The outcome map's request, its streamed messages and their `cell` record, with their bounds."""
+    models: tuple[type[_Message], ...] = (OutcomeMapRequest, MapCell, *MAP_MESSAGES)
+    _, schema = models_json_schema([(model, "validation") for model in models], ref_template="#/$defs/{model}")
+    records: dict[str, type[_Message]] = {"cell": MapCell}
+    return {
+        "request": _field_schemas(OutcomeMapRequest, schema, records),
+        "messages": {m.model_fields["type"].default: _field_schemas(m, schema, records) for m in MAP_MESSAGES},
+        "records": {"cell": _field_schemas(MapCell, schema, records)},
+    }
 
 
 def frontend_description() -> dict[str, Any]:
@@ -379,6 +492,7 @@ def frontend_description() -> dict[str, Any]:
         "records": {name: _field_schemas(model, merged) for name, model in RECORDS.items()},
         "error_codes": list(get_args(ErrorCode)),
         "done_reasons": list(get_args(DoneReason)),
+        "outcome_map": _outcome_map_description(),
     }
 
 

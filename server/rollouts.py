@@ -95,6 +95,11 @@ class RolloutRunner:
             self._release()
             raise RolloutBusyError("the server is shutting down") from None
 
+    def submit(self, work: Callable[..., T], *args: Any) -> Future[T]:
+        """Start `work(*args)` in a rollout slot (RolloutBusyError when none is free) and return
+        its future, for work that hands over results as it goes (the outcome map's cells)."""
+        return self._submit(work, *args)
+
     async def call(self, work: Callable[..., T], *args: Any) -> T:
         """Run `work(*args)` in a rollout slot (RolloutBusyError when none is free), e.g. a
         reliability request's runs."""

@@ -1,0 +1,154 @@
+"""The outcome map over REST: a grid of commands streamed as NDJSON, each cell equal to `pcn eval`'s
+rollout of its command (run_episode), cached once complete, bad requests refused with reasons."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from server_helpers import CCDST, LANDER, AppFactory, Trained, strict_json
+
+from agent.checkpoint import load_checkpoint
+from agent.evaluation import objective_range, run_episode, worst_shortfalls
+from agent.outcome_map import MapCell
+from server.outcome_maps import MapCache
+from server.protocol import MAX_MAP_CELLS
+
+
+def stream(client: TestClient, checkpoint: str, body: dict[str, Any]) -> list[dict[str, Any]]:
+    with client.stream("POST", f"/api/checkpoints/{checkpoint}/outcome-map", json=body) as response:
+        assert response.status_code == 200, response.read()
+        assert response.headers["content-type"].startswith("application/x-ndjson")
+        return [strict_json(line) for line in response.iter_lines() if line]
+
+
+def cells_of(lines: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [cell for line in lines if line["type"] == "map_cells" for cell in line["cells"]]
+
+
+def assert_cells_are_their_rollouts(trained: Trained, name: str, cells: list[dict[str, Any]]) -> None:
+    checkpoint = load_checkpoint(trained.checkpoint(name))
+    env = checkpoint.make_env()
+    front = np.array([p.desired_return for p in checkpoint.front.points])
+    for cell in cells:
+        desired = np.array(cell["desired_return"], dtype=np.float32)
+        achieved, length = run_episode(checkpoint.policy, env, desired, cell["desired_horizon"], seed=0, max_steps=5000)
+        assert cell["achieved_return"] == achieved.tolist()
+        assert cell["length"] == length
+        shortfall = worst_shortfalls(desired, achieved, objective_range(front))[0]
+        assert cell["shortfall"] == pytest.approx(shortfall)
+
+
+def test_a_ccdst_map_streams_every_cell_and_is_cached(client: TestClient, trained: Trained) -> None:
+    body = {"columns": 4, "rows": 3, "seed": 0}
+    lines = stream(client, CCDST, body)
+    head, done = lines[0], lines[-1]
+    assert head["type"] == "map" and not head["cached"] and head["cells"] == 12
+    assert (head["x_objective"], head["y_objective"]) == (0, 1)
+    assert len(head["x_values"]) == 4 and len(head["y_values"]) == 3
+    assert done == {"type": "map_done", "cells": 12, "seconds": done["seconds"], "cached": False}
+    cells = cells_of(lines)
+    assert sorted(c["index"] for c in cells) == list(range(12))
+    assert [line["finished"] for line in lines if line["type"] == "map_cells"][-1] == 12
+    for cell in cells:
+        assert cell["index"] == cell["row"] * 4 + cell["column"]
+        assert cell["desired_return"] == pytest.approx(
+            [head["x_values"][cell["column"]], head["y_values"][cell["row"]]]
+        )
+    assert_cells_are_their_rollouts(trained, CCDST, cells)
+
+    again = stream(client, CCDST, body)
+    assert again[0]["cached"] and again[-1]["cached"] and again[-1]["seconds"] == 0
+    assert sorted(cells_of(again), key=lambda c: c["index"]) == sorted(cells, key=lambda c: c["index"])
+    # another seed is another map
+    assert not stream(client, CCDST, {**body, "seed": 1})[0]["cached"]
+
+
+def test_a_lander_map_holds_the_other_objectives_at_a_front_point(client: TestClient, trained: Trained) -> None:
+    checkpoint = load_checkpoint(trained.checkpoint(LANDER))
+    held = checkpoint.front.points[-1].desired_return
+    body = {"x_objective": 1, "y_objective": 2, "columns": 3, "rows": 2, "held_point": len(checkpoint.front.points) - 1}
+    lines = stream(client, LANDER, {**body, "x_range": [0.0, 100.0], "y_range": [-60.0, -10.0]})
+    assert lines[0]["x_values"] == [0.0, 50.0, 100.0] and lines[0]["y_values"] == [-60.0, -10.0]
+    cells = cells_of(lines)
+    assert len(cells) == 6
+    for cell in cells:
+        assert cell["desired_return"][0] == pytest.approx(held[0]) and cell["desired_return"][3] == pytest.approx(
+            held[3]
+        )
+    assert_cells_are_their_rollouts(trained, LANDER, cells)
+    # held values given outright, and one horizon for every cell
+    explicit = stream(client, LANDER, {**body, "held_return": [5.0, 0.0, 0.0, -2.0], "desired_horizon": 7})
+    for cell in cells_of(explicit):
+        assert cell["desired_horizon"] == 7 and cell["length"] <= 5000
+        assert (cell["desired_return"][0], cell["desired_return"][3]) == (5.0, -2.0)
+
+
+@pytest.mark.parametrize(
+    ("checkpoint", "body", "status", "message"),
+    [
+        ("no-such-checkpoint", {}, 404, "no checkpoint"),
+        (CCDST, {"columns": 31, "rows": 30}, 422, f"this server's maximum is {MAX_MAP_CELLS}"),
+        (CCDST, {"columns": 1000}, 422, "columns"),
+        (CCDST, {"x_objective": 2}, 422, "x_objective 2 is not an objective of ccdst-v0"),
+        (CCDST, {"x_objective": 1, "y_objective": 1}, 422, "two different objectives"),
+        (CCDST, {"x_range": [1.0, 1.0]}, 422, "x_range must be"),
+        (CCDST, {"x_range": [0.0]}, 422, "x_range"),
+        (CCDST, {"held_return": [1.0, 2.0, 3.0]}, 422, "held_return needs 2 values"),
+        (CCDST, {"held_point": 999}, 422, "held_point 999 is not a front point"),
+        (CCDST, {"desired_horizon": 5000}, 422, "above this server's maximum"),
+        (CCDST, {"seed": -1}, 422, "seed"),
+        (CCDST, {"bogus": 1}, 422, "bogus"),
+    ],
+)
+def test_bad_requests_say_what_is_wrong(
+    client: TestClient, checkpoint: str, body: dict[str, Any], status: int, message: str
+) -> None:
+    response = client.post(f"/api/checkpoints/{checkpoint}/outcome-map", json=body)
+    assert response.status_code == status, response.text
+    assert message in response.json()["detail"]
+
+
+def test_non_finite_numbers_are_refused(client: TestClient) -> None:
+    for text in ('{"x_range": [NaN, 1]}', '{"held_return": [Infinity, 0]}'):
+        response = client.post(
+            f"/api/checkpoints/{CCDST}/outcome-map", content=text, headers={"Content-Type": "application/json"}
+        )
+        assert response.status_code == 422, response.text
+
+
+def test_a_map_needs_a_free_rollout_slot(make_client: AppFactory) -> None:
+    client = make_client(max_concurrent_rollouts=1)
+    release = threading.Event()
+    held = client.app.state.services.runner.submit(release.wait)  # type: ignore[attr-defined]
+    try:
+        response = client.post(f"/api/checkpoints/{CCDST}/outcome-map", json={"columns": 2, "rows": 2})
+        assert response.status_code == 429 and "rollout slots" in response.json()["detail"]
+    finally:
+        release.set()
+        held.result(timeout=10)
+    assert len(cells_of(stream(client, CCDST, {"columns": 2, "rows": 2}))) == 4
+
+
+def test_the_cache_keeps_the_most_recent_maps() -> None:
+    cache = MapCache(capacity=2)
+    cell = [MapCell(0, np.zeros(2), 1, np.zeros(2), 1, 0.0)]
+    cache.put("a", cell)
+    cache.put("b", cell)
+    assert cache.get("a") is cell  # a is now the most recent
+    cache.put("c", cell)
+    assert cache.get("b") is None and cache.get("a") is cell and cache.get("c") is cell and len(cache) == 2
+
+
+def test_the_pages_table_has_the_maps_request_and_messages() -> None:
+    from server.protocol import Limits, frontend_description
+
+    table = frontend_description()["outcome_map"]
+    assert set(table["messages"]) == {"map", "map_cells", "map_done", "map_error"}
+    assert table["messages"]["map_cells"]["cells"]["items"] == {"record": "cell"}
+    assert set(table["records"]["cell"]) >= {"index", "achieved_return", "shortfall"}
+    assert table["request"]["columns"]["maximum"] == MAX_MAP_CELLS // 2
+    assert Limits(max_horizon=1, max_rollout_steps=1, max_episodes=1).max_map_cells == MAX_MAP_CELLS
