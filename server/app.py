@@ -25,7 +25,18 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from server.errors import install_error_handlers
 from server.protocol import PROTOCOL_VERSION
 from server.rollout_socket import server_version
-from server.routers import baselines, checkpoints, fronts, outcome_map, reliability, rollouts, runs, system
+from server.routers import (
+    baselines,
+    checkpoints,
+    evaluations,
+    exports,
+    fronts,
+    outcome_map,
+    reliability,
+    rollouts,
+    runs,
+    system,
+)
 from server.services import Services
 from server.settings import Settings
 
@@ -118,7 +129,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.services = services
     install_error_handlers(app)
-    for module in (checkpoints, fronts, baselines, rollouts, reliability, outcome_map, runs, system):
+    for module in (
+        checkpoints,
+        fronts,
+        baselines,
+        rollouts,
+        reliability,
+        outcome_map,
+        runs,
+        system,
+        evaluations,
+        exports,
+    ):
         app.include_router(module.router)
     _mount_frontend(app, settings.frontend_dir)
     app.add_middleware(GZipMiddleware, minimum_size=1024)

@@ -209,3 +209,55 @@ class RunEventsEnd(_Out):
     """Data of the final `end` event."""
 
     run: RunSummary
+
+
+# ----------------------------------------------------------------------------- kept evaluations (time travel)
+class KeptEvaluationSummary(CheckpointSummary):
+    """A training run's kept evaluation, usable wherever a checkpoint id is: its `id` is `<run id>@<step>`."""
+
+    run_id: str
+    step: int = Field(description="the environment step of the evaluation")
+
+
+class RunEvaluations(_Out):
+    run_id: str
+    keep_evaluations: int | None = Field(
+        default=None, description="the run's retention limit (its config's keep_evaluations; null if it has none)"
+    )
+    evaluations: list[KeptEvaluationSummary] = Field(description="oldest first")
+
+
+# ----------------------------------------------------------------------------- exports
+MAX_CLIP_WIDTH = 640
+MAX_REPORT_POINTS = 8
+
+
+class ClipRequest(_In):
+    """One episode, recorded as a GIF or MP4 clip of the environment's frames."""
+
+    desired_return: list[CommandValue] = Field(min_length=1, max_length=MAX_OBJECTIVES)
+    desired_horizon: Horizon
+    seed: int | None = Field(default=0, ge=0, le=MAX_SEED, description="environment seed (null: random)")
+    format: Literal["gif", "mp4"] = "gif"
+    fps: float = Field(default=20.0, ge=1.0, le=60.0, description="frames a second of the clip")
+    width: int = Field(default=400, ge=64, le=MAX_CLIP_WIDTH, description="frames wider than this are downscaled")
+
+
+class ReportRequest(_In):
+    """A self-contained HTML report of a checkpoint: its front and chosen trade-offs with clips."""
+
+    points: list[int] | None = Field(
+        default=None,
+        max_length=MAX_REPORT_POINTS,
+        description="indices of the front points shown as trade-offs (null: up to 5 non-dominated ones, spread out)",
+    )
+    seed: int | None = Field(default=0, ge=0, le=MAX_SEED, description="seed of each trade-off's clip episode")
+    clips: bool = Field(default=True, description="record a GIF of each trade-off's episode")
+    width: int = Field(default=320, ge=64, le=MAX_CLIP_WIDTH, description="width of the clips' frames")
+
+    @field_validator("points")
+    @classmethod
+    def _distinct_indices(cls, points: list[int] | None) -> list[int] | None:
+        if points is not None and (any(p < 0 for p in points) or len(set(points)) != len(points)):
+            raise ValueError("points must be distinct front point indices (0 or more)")
+        return points

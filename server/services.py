@@ -6,6 +6,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
+from server.kept_evaluations import ExplorerRegistry
 from server.launcher import RunLauncher
 from server.registry import CheckpointRegistry
 from server.rollouts import RolloutRunner
@@ -31,7 +32,8 @@ class Services:
         frames = FrameOptions(settings.jpeg_quality, settings.max_frame_width)
         return cls(
             settings=settings,
-            registry=CheckpointRegistry(settings.checkpoints_dir),
+            # the checkpoints folder, plus the runs' kept evaluations (ids `<run id>@<step>`)
+            registry=ExplorerRegistry.for_store(settings.checkpoints_dir, settings.store_path),
             runner=RolloutRunner(
                 settings.max_concurrent_rollouts, settings.max_rollout_steps, frames, settings.torch_threads
             ),

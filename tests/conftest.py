@@ -71,6 +71,8 @@ class TinyTrainings:
         checkpoints = destination / "checkpoints"
         shutil.copytree(self.checkpoints_dir, checkpoints)
         store = destination / "store.sqlite"
+        if (self.store_path.parent / "runs").is_dir():  # the runs' kept evaluations, next to the store
+            shutil.copytree(self.store_path.parent / "runs", destination / "runs")
         with sqlite3.connect(self.store_path) as source, sqlite3.connect(store) as target:
             source.backup(target)  # consistent even in WAL mode, unlike a file copy
             # the runs' checkpoint paths must point at the copies
