@@ -5,6 +5,8 @@ import { History } from "./history.js";
 import { COLORS, draw, front2D, front3D, frontCounts, parallel, projections, scatterMatrix } from "./plots.js";
 import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { EpisodeView } from "./episode.js";
+import { ReliabilityPanel } from "./reliability.js";
+import { sideBySideUrl } from "./trade_offs.js";
 import { $, banner, checkHealthNow, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
 
 const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
@@ -34,11 +36,19 @@ const state = {
 const client = new RolloutClient({ url: defaultSocketUrl(token()) });
 const queries = new History();
 let episode;
+let reliability;
 
 // ----------------------------------------------------------------------------- start-up
 async function main() {
   renderHeader("explore");
   episode = new EpisodeView();
+  reliability = new ReliabilityPanel({
+    command: () => readForm().command ?? null,
+    checkpoint: () => state.summary,
+    names: () => state.front?.names ?? [],
+    redraw: () => drawFront(),
+    onShare: () => readForm().command && updateUrl(readForm().command),
+  });
   wireForm();
   wireClient();
   queries.onRerun = (entry) => rerun(entry);
@@ -73,7 +83,10 @@ async function loadCheckpoints() {
   const command = commandFromUrl(params);
   if (command && chosen.id === wanted) {
     fillForm(command);
+    // A link opened cold: the socket may not have said hello yet, and a start now would be refused.
+    await Promise.race([client.ready(), new Promise((resolve) => setTimeout(resolve, 5000))]);
     run(command);
+    reliability.resume(params);
   }
 }
 
@@ -111,6 +124,7 @@ async function selectCheckpoint(id) {
   buildReturnFields();
   episode.configure({ names: state.front.names, envId: summary.env_id, action: state.detail.spaces?.action ?? null });
   $("#result").hidden = true;
+  reliability.configure(summary);
   drawFront();
 }
 
@@ -175,6 +189,7 @@ function drawFront() {
   if (dims === 2) figures.push(["front-plot", front2D(front, { query: shown, history: earlier, uirevision })]);
   else if (dims === 3) figures.push(["front-3d", front3D(front, { query: shown, uirevision })], ["front-projections", projections(front, { query: shown, uirevision })]);
   else figures.push(["front-parallel", parallel(front, { query: shown, uirevision, ranges: parallelRanges(front, shown), narrow: host.clientWidth < 640 })], ["front-splom", scatterMatrix(front, { query: shown, uirevision })]);
+  reliability?.decorate(figures, front.id);
   renderPointsTable();
   return Promise.all(figures.map(([id, figure]) => draw($(`#${id}`), figure).then((node) => {
     wireFrontClicks(node, dims);
@@ -483,6 +498,7 @@ function wireForm() {
   });
   $("#stop-button").addEventListener("click", () => client.stop());
   $("#copy-link").addEventListener("click", copyLink);
+  $("#side-by-side-link").addEventListener("click", (event) => (event.currentTarget.href = sideBySideLink()));
   $("#export-csv").addEventListener("click", () => queries.exportCsv());
   $("#export-json").addEventListener("click", () => queries.exportJson());
   $("#clear-history").addEventListener("click", () => {
@@ -499,6 +515,16 @@ function wireForm() {
       },
     ]);
   });
+}
+
+/** The side-by-side page with the form's command and this checkpoint's last two other queries. */
+function sideBySideLink() {
+  const id = state.summary?.id;
+  if (!id) return "/side_by_side.html";
+  const key = (c) => `${c.desired_return.map(Number).join(",")}:${c.desired_horizon}:${c.seed}`;
+  const commands = [readForm().command, ...queries.entries.filter((h) => h.checkpoint === id).reverse()].filter(Boolean);
+  const distinct = commands.filter((c, i) => commands.findIndex((d) => key(d) === key(c)) === i);
+  return sideBySideUrl(id, distinct.slice(0, 3));
 }
 
 async function copyLink() {
@@ -528,6 +554,7 @@ export function shareUrl(checkpoint, command, speed = $("#speed")?.value) {
   params.set("horizon", String(command.desired_horizon));
   params.set("seed", command.seed === null || command.seed === undefined ? "" : String(command.seed));
   if (speed && speed !== "auto") params.set("speed", speed);
+  for (const [key, value] of reliability?.params(command) ?? []) params.append(key, value);
   return `${location.origin}${location.pathname}?${params}`;
 }
 
