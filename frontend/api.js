@@ -68,6 +68,7 @@ export const postJSON = (path, body, options) => api(path, { ...options, method:
 /** Paths of the API, in one place. */
 export const paths = {
   health: () => "/api/health",
+  limits: () => "/api/limits",
   checkpoints: () => "/api/checkpoints",
   checkpoint: (id) => `/api/checkpoints/${encodeURIComponent(id)}`,
   front: (id) => `/api/checkpoints/${encodeURIComponent(id)}/front`,

@@ -54,6 +54,7 @@ async function main() {
   wireControls();
   loadPresets();
   getJSON(paths.checkpoints()).then((list) => (state.checkpoints = list)).catch(() => {});
+  getJSON(paths.limits()).then((limits) => (maxRunSteps = limits.max_run_steps ?? maxRunSteps)).catch(() => {});
   await refreshRuns();
   const wanted = new URLSearchParams(location.search).get("run");
   const initial = state.runs.find((r) => r.id === wanted) ?? state.runs.find((r) => r.status === "running") ?? state.runs[0];
@@ -482,8 +483,9 @@ async function loadPresets() {
   $("#run-steps").value = String(state.presets[0]?.steps ?? 10000);
 }
 
-// The server's bound on a run's budget (server/schemas.py StartRunRequest.steps).
-const MAX_RUN_STEPS = 100_000_000;
+// The server's bound on a run's budget (limits.max_run_steps of GET /api/limits); until it has
+// answered, only the server checks it (and plainError words its answer).
+let maxRunSteps = Infinity;
 
 /** A pydantic message ("body.steps: Input should be less than or equal to 100000000") in words. */
 export function plainError(text) {
@@ -498,7 +500,7 @@ function stepsError(text) {
   if (!/^\d+$/.test(text)) return `Steps: “${text}” is not a whole number of environment steps.`;
   const steps = Number(text);
   if (steps < 1) return "Steps: at least 1.";
-  if (steps > MAX_RUN_STEPS) return `Steps: at most ${MAX_RUN_STEPS.toLocaleString("en-US")} on this server (you asked for ${steps.toLocaleString("en-US")}).`;
+  if (steps > maxRunSteps) return `Steps: at most ${maxRunSteps.toLocaleString("en-US")} on this server (you asked for ${steps.toLocaleString("en-US")}).`;
   return "";
 }
 

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from agent.config import PRESETS
 from server.jsonsafe import MAX_OBJECTIVES, MAX_SEED, CommandValue, Horizon, JsonFloat
+from server.protocol import MAX_RUN_STEPS
 
 
 class _Out(BaseModel):
@@ -188,7 +189,7 @@ def _preset_enum(schema: dict[str, Any]) -> None:
 
 class StartRunRequest(_In):
     env: str = Field(description="environment preset", json_schema_extra=_preset_enum)
-    steps: int = Field(ge=1, le=100_000_000, description="environment steps to train for")
+    steps: int = Field(ge=1, le=MAX_RUN_STEPS, description="environment steps to train for")
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
 
     @field_validator("env")

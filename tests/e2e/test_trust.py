@@ -351,6 +351,26 @@ def test_a_run_budget_above_the_servers_limit_is_said_in_words(page: Any) -> Non
     assert "at most 100,000,000" in text and "body." not in text
 
 
+def test_the_run_budget_limit_is_the_one_the_server_states(page: Any, server: Server) -> None:
+    assert server.get("/api/limits")["max_run_steps"] == 100_000_000  # what POST /api/runs enforces
+
+    # A server stating a smaller limit: the page holds the budget to that, without asking to start.
+    def smaller(route: Any) -> None:
+        limits = {**server.get("/api/limits"), "max_run_steps": 5000}
+        route.fulfill(status=200, content_type="application/json", body=json.dumps(limits))
+
+    page.route("**/api/limits", smaller)
+    posts: list[str] = []
+    page.on("request", lambda request: request.method == "POST" and posts.append(request.url))
+    page.goto("/monitor.html")
+    page.wait_for_function("() => !document.getElementById('preset').disabled")
+    page.wait_for_timeout(300)
+    page.fill("#run-steps", "6000")
+    page.click("#start-run")
+    assert "at most 5,000 on this server" in page.locator("#run-steps-error").inner_text()
+    assert posts == []
+
+
 # ----------------------------------------------------------------------------- 11. phones
 @pytest.fixture
 def phone(browser: Any, server: Server) -> Any:

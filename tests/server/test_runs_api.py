@@ -278,3 +278,14 @@ def test_started_run_trains_into_store_and_checkpoints(make_client: AppFactory, 
     assert client.get(f"/api/checkpoints/{long_run['id']}").json()["status"] == "ok"
     again = client.post(f"/api/runs/{long_run['id']}/stop")
     assert again.status_code == 409 and "already ended" in again.json()["detail"]
+
+
+def test_the_stated_run_budget_limit_is_the_one_enforced(runs_client: TestClient) -> None:
+    from server.schemas import StartRunRequest
+
+    limit = runs_client.get("/api/limits").json()["max_run_steps"]
+    assert StartRunRequest(env="ccdst-v0", steps=limit).steps == limit
+    with pytest.raises(ValueError, match="less than or equal to"):
+        StartRunRequest(env="ccdst-v0", steps=limit + 1)
+    refused = runs_client.post("/api/runs", json={"env": "ccdst-v0", "steps": limit + 1})
+    assert refused.status_code == 422
