@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import viser
 
-    from server.viser_view.scene import ViserFrontView
+    from server.viser_view.sessions import ClientViews
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +49,8 @@ class ViewerHandle:
     """A running 3-D view: its address and a `stop()` that frees the port and every thread."""
 
     server: viser.ViserServer
-    view: ViserFrontView
+    clients: ClientViews
+    """Each connected browser's own view, by client id."""
     host: str
     port: int
     _stopped: bool = field(default=False, repr=False)
@@ -67,7 +68,7 @@ class ViewerHandle:
         if self._stopped:
             return
         self._stopped = True
-        self.view.close()
+        self.clients.close()
         self.server.stop()
         logger.info("3-D view on port %d stopped", self.port)
 
@@ -96,15 +97,16 @@ def start_viewer(
 ) -> ViewerHandle:
     """Start the 3-D view of the checkpoints in `checkpoints_dir` on its own viser server.
 
-    Shows `checkpoint_id` (a folder name), or the first checkpoint that loads; the GUI picks any
-    other. `port=0` takes a free port (see the handle's `port` and `url`). Returns at once; the
+    Each browser tab gets its own view (see `server.viser_view.sessions`), on the checkpoint its
+    link asks for, else `checkpoint_id` (a folder name), else the first checkpoint that loads; its
+    GUI picks any other. `port=0` takes a free port (see the handle's `port` and `url`). Returns at once; the
     server runs on viser's threads until `stop()`. Raises ViewerError for a folder without
     checkpoints or an unknown id, and CheckpointError for a checkpoint that does not load. With
     `dashboard_url` (the server that started it), the view links back to the dashboard.
     """
     import viser
 
-    from server.viser_view.scene import ViserFrontView
+    from server.viser_view.sessions import ClientViews
     from server.viser_view.viewer import FrontViewer
 
     viewer = FrontViewer(checkpoints_dir, checkpoint_id)  # before the server: a failure leaves nothing running
@@ -118,11 +120,11 @@ def start_viewer(
         server.initial_camera.position = CAMERA_POSITION
         server.initial_camera.look_at = CAMERA_LOOK_AT
         server.initial_camera.fov = CAMERA_FOV
-        view = ViserFrontView(server, viewer, dashboard_url=dashboard_url)
+        clients = ClientViews(server, checkpoints_dir, viewer.checkpoint_id, dashboard_url=dashboard_url)
     except BaseException:
         server.stop()
         raise
-    handle = ViewerHandle(server=server, view=view, host=host, port=bound)
+    handle = ViewerHandle(server=server, clients=clients, host=host, port=bound)
     logger.info("3-D view of %s at %s", viewer.checkpoints_dir, handle.url)
     return handle
 

@@ -1,5 +1,9 @@
 """Viser wiring: draws a `FrontViewer` and turns GUI input and clicks into rollouts.
 
+One `ViserFrontView` serves one browser client (`server.viser_view.sessions` makes one per
+connection): it draws into that client's own scene and GUI (`client.scene`, `client.gui`), so one
+tab's checkpoint, axes and rollouts are never another tab's.
+
 Everything here is drawing and event plumbing; the logic lives in `FrontViewer`, which tests
 drive directly. The public methods (`on_point_click`, `run_command`, `clear`, `set_axes`,
 `select_checkpoint`) are what the GUI callbacks call, so a test invokes exactly what a click
@@ -16,6 +20,7 @@ import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
+from urllib.parse import urlencode
 
 import numpy as np
 
@@ -64,7 +69,7 @@ def _vector(values: Sequence[float] | np.ndarray) -> str:
 
 
 class ViserFrontView:
-    """The objective space, the environment panel and the GUI of one viser server."""
+    """The objective space, the environment panel and the GUI of one viser client."""
 
     # GUI handles, typed loosely: viser's generic handles read as having a read-only `value` to mypy.
     gui_checkpoint: Any
@@ -75,8 +80,13 @@ class ViserFrontView:
     gui_seed: Any
     gui_run: Any
 
-    def __init__(self, server: viser.ViserServer, viewer: FrontViewer, dashboard_url: str | None = None) -> None:
-        self.server = server
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        viewer: FrontViewer,
+        dashboard_url: str | None = None,
+    ) -> None:
+        self.client = client
         self.viewer = viewer
         self.dashboard_url = dashboard_url
         self._lock = threading.RLock()
@@ -91,16 +101,16 @@ class ViserFrontView:
         self._frame_handles: list[Any] = []
         self._panel_handles: list[Any] = []
         self._checkpoint_folders: list[Any] = []
+        self.last_point: int | None = None
+        """The front point (0-based) last clicked here, which the link back to Explore opens on."""
         self._build_gui()
         self._show_checkpoint()
-        server.on_client_connect(lambda _client: self.refresh_checkpoints())
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
-        gui = self.server.gui
+        gui = self.client.gui
         gui.configure_theme(control_width="large", show_share_button=False)  # sharing needs the internet
-        if self.dashboard_url:  # the way back to where the 3-D view was opened from
-            self.gui_back = gui.add_markdown(f"[← Back to the dashboard]({self.dashboard_url})", order=-1)
+        self.gui_back = gui.add_markdown("", order=-1, visible=bool(self.dashboard_url))
         self.gui_checkpoint = gui.add_dropdown(
             "Checkpoint", self.viewer.checkpoint_ids, initial_value=self.viewer.checkpoint_id, order=0
         )
@@ -119,7 +129,7 @@ class ViserFrontView:
         self._checkpoint_folders = [self._build_axes_gui(), self._build_command_gui(seed)]
 
     def _build_axes_gui(self) -> Any:
-        gui, names, axes = self.server.gui, list(self.viewer.names), self.viewer.axes
+        gui, names, axes = self.client.gui, list(self.viewer.names), self.viewer.axes
         with gui.add_folder("Axes", order=2) as folder:
             self.gui_axes = [
                 gui.add_dropdown(label, names, initial_value=name)
@@ -132,7 +142,7 @@ class ViserFrontView:
 
     def _build_command_gui(self, seed: int) -> Any:
         """One number per objective, a horizon slider and a seed, filled with the first front point."""
-        gui, viewer = self.server.gui, self.viewer
+        gui, viewer = self.client.gui, self.viewer
         points = viewer.checkpoint.front.points
         first_return = points[0].desired_return if points else [0.0] * viewer.reward_dim
         max_horizon = viewer.max_horizon()
@@ -155,6 +165,23 @@ class ViserFrontView:
         for handle, value in zip(self.gui_returns, command.desired_return, strict=True):
             handle.value = round(float(value), 3)
         self.gui_horizon.value = int(min(max(command.desired_horizon, 1), self.gui_horizon.max))
+
+    def explore_url(self) -> str | None:
+        """Explore on this client's checkpoint and last clicked point (numbered from 1, as Explore
+        numbers them), or None when no dashboard started this view."""
+        if not self.dashboard_url:
+            return None
+        query = {"checkpoint": self.viewer.checkpoint_id}
+        if self.last_point is not None:
+            query["point"] = str(self.last_point + 1)
+        base = self.dashboard_url if self.dashboard_url.endswith("/") else self.dashboard_url + "/"
+        return f"{base}?{urlencode(query)}"
+
+    def _update_back_link(self) -> None:
+        url = self.explore_url()
+        if url is not None:
+            where = f"point {self.last_point + 1} of " if self.last_point is not None else ""
+            self.gui_back.content = f"[← Back to Explore]({url}) ({where}{self.viewer.checkpoint_id})"
 
     def _set_status(self, text: str) -> None:
         self.gui_status.content = text
@@ -192,13 +219,14 @@ class ViserFrontView:
         self._draw_panel()
         self._update_info()
         self._update_legend()
+        self._update_back_link()
         self._set_status("")
 
     def _draw_frame(self) -> None:
         """The unit cube, the three axes with the dimension names and their ranges, the origin."""
         for handle in self._frame_handles:
             handle.remove()
-        scene, viewer = self.server.scene, self.viewer
+        scene, viewer = self.client.scene, self.viewer
         handles: list[Any] = [
             scene.add_line_segments(
                 f"{OBJECTIVES}/cube", _CUBE_CORNERS[_CUBE_EDGES], FRAME_COLOUR, thickness=1.0, thickness_units="screen"
@@ -230,7 +258,7 @@ class ViserFrontView:
 
     def _draw_axis(self, k: int, name: str) -> list[Any]:
         """Axis k from (0,0,0): its name beside its middle, its low and high values at its ends."""
-        scene, space = self.server.scene, self.viewer.space
+        scene, space = self.client.scene, self.viewer.space
         unit = np.eye(3)[k]
         offset = -0.06 * np.eye(3)[(k + 1) % 3]  # labels sit just off the axis, not on the cube's edge
         column = space.index(name)
@@ -279,7 +307,7 @@ class ViserFrontView:
         self.point_handles = [self._add_point(i, p, c) for i, (p, c) in enumerate(zip(positions, colours, strict=True))]
 
     def _add_point(self, index: int, position: np.ndarray, colour: np.ndarray) -> Any:
-        handle = self.server.scene.add_icosphere(
+        handle = self.client.scene.add_icosphere(
             f"{OBJECTIVES}/front/point_{index}",
             radius=POINT_RADIUS,
             color=_rgb(colour),
@@ -299,7 +327,7 @@ class ViserFrontView:
         panel = self.viewer.panel
         if panel is None:
             return
-        scene = self.server.scene
+        scene = self.client.scene
         handles: list[Any] = [scene.add_frame(PANEL, show_axes=False, position=PANEL_ORIGIN, wxyz=PANEL_WXYZ)]
         for line in panel.lines:
             handles.append(
@@ -322,7 +350,7 @@ class ViserFrontView:
         the panel), so removing the frames removes the rollout without leaving empty parents.
         """
         self._remove_rollout(trace.number)
-        scene, viewer, colour = self.server.scene, self.viewer, trace.colour
+        scene, viewer, colour = self.client.scene, self.viewer, trace.colour
         base = f"{OBJECTIVES}/rollouts/r{trace.number}"
         path = viewer.path_positions(trace)
         end, desired = path[-1], viewer.desired_position(trace)
@@ -365,7 +393,7 @@ class ViserFrontView:
         path = self.viewer.panel_path(trace)
         if not self._panel_handles or path is None or not np.all(np.isfinite(path)):
             return {}
-        scene, base = self.server.scene, f"{PANEL}/rollouts/r{trace.number}"
+        scene, base = self.client.scene, f"{PANEL}/rollouts/r{trace.number}"
         nodes: dict[str, Any] = {
             "panel_group": scene.add_frame(base, show_axes=False),
             "panel_end": scene.add_icosphere(
@@ -413,6 +441,8 @@ class ViserFrontView:
         with self._lock:
             command = self.viewer.command_for_point(index, seed=int(self.gui_seed.value))
             self._fill_command(command)
+            self.last_point = index
+            self._update_back_link()
         return self.submit(command)
 
     def run_command(self) -> Future[RolloutTrace | None]:
@@ -517,22 +547,6 @@ class ViserFrontView:
         finally:
             self._syncing_gui = False
 
-    def refresh_checkpoints(self) -> None:
-        """Rescan the folder (on every browser connection), so checkpoints trained since show up."""
-        from server.viser_view.viewer import list_checkpoints
-
-        with self._lock:
-            try:
-                ids = list_checkpoints(self.viewer.checkpoints_dir)
-            except ViewerError as exc:
-                logger.warning("cannot rescan the checkpoints: %s", exc)
-                return
-            if self.viewer.checkpoint_id not in ids:  # shown but deleted since: keep it until switched away
-                ids = sorted([*ids, self.viewer.checkpoint_id])
-            if ids != self.viewer.checkpoint_ids:
-                self.viewer.checkpoint_ids = ids
-                self.gui_checkpoint.options = ids
-
     def select_checkpoint(self, checkpoint_id: str) -> None:
         """Show another checkpoint; on failure the current one stays and the status says why."""
         from agent.checkpoint import CheckpointError
@@ -548,11 +562,13 @@ class ViserFrontView:
                 self.gui_checkpoint.value = self.viewer.checkpoint_id
                 self._set_status(f"Cannot show {checkpoint_id}: {exc}")
                 return
+            self.last_point = None
             self._show_checkpoint()
 
-    def close(self) -> None:
-        """Stop the running rollout, drop the queued ones and wait for the worker to exit."""
+    def close(self, wait: bool = True) -> None:
+        """Stop the running rollout and drop the queued ones; with `wait`, until the worker exits
+        (a client that left need not wait: its rollout stops at its next step)."""
         self._closing.set()
         with self._lock:
             self._generation += 1
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        self._executor.shutdown(wait=wait, cancel_futures=True)

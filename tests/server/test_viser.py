@@ -16,6 +16,7 @@ import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from concurrent.futures import Future
+from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
@@ -57,10 +58,72 @@ def handle(checkpoints_dir: Path) -> Iterator[ViewerHandle]:
     viewer.stop()
 
 
+class ViserClient:
+    """A browser tab's connection as viser sees it: its websocket (the version viser checks in the
+    subprotocol), every message it is sent read and dropped, and the view the server built for it."""
+
+    def __init__(self, handle: ViewerHandle, path: str = "/") -> None:
+        import viser
+        from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
+
+        before = set(handle.clients.views)
+        version = Subprotocol(f"viser-v{viser.__version__}")
+        self.socket = connect(f"ws://127.0.0.1:{handle.port}{path}", subprotocols=[version], max_size=None)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self.socket.send(self._camera_message())  # viser counts a client as connected from its first camera
+        deadline = time.monotonic() + TIMEOUT
+        while not (new := set(handle.clients.views) - before):
+            assert time.monotonic() < deadline, "the server built no view for the client"
+            time.sleep(0.02)
+        (self.client_id,) = new
+        self.view = handle.clients.views[self.client_id]
+
+    @staticmethod
+    def _camera_message() -> bytes:
+        import msgspec.msgpack
+        from viser._messages import ViewerCameraMessage
+
+        camera = ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0),
+            position=(5.0, -2.6, 3.6),
+            fov=0.55,
+            near=0.01,
+            far=1000.0,
+            image_height=720,
+            image_width=1280,
+            look_at=(1.1, 1.4, 0.45),
+            up_direction=(0.0, 0.0, 1.0),
+        )
+        return msgspec.msgpack.encode(camera.as_serializable_dict())
+
+    def _read(self) -> None:
+        with suppress(Exception):  # the socket closed
+            while True:
+                self.socket.recv()
+
+    def close(self) -> None:
+        self.socket.close()
+        self._reader.join(timeout=10)
+
+    def __enter__(self) -> ViserClient:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+@pytest.fixture(scope="module")
+def tab(handle: ViewerHandle) -> Iterator[ViserClient]:
+    with ViserClient(handle) as client:
+        yield client
+
+
 @pytest.fixture
-def view(handle: ViewerHandle) -> ViserFrontView:
-    """The module's view, back on the CCDST checkpoint in its default axes, without rollouts."""
-    view = handle.view
+def view(tab: ViserClient) -> ViserFrontView:
+    """The module's tab's view, back on the CCDST checkpoint in its default axes, without rollouts."""
+    view = tab.view
     view.select_checkpoint(CCDST)
     view.set_axes(AxisChoice.default(view.viewer.names))
     view.clear()
@@ -79,9 +142,9 @@ def _get(url: str) -> tuple[str, str]:
         return response.headers.get("Content-Type", ""), response.read().decode("utf-8")
 
 
-def _live_nodes(handle: ViewerHandle, prefix: str) -> set[str]:
+def _live_nodes(view: ViserFrontView, prefix: str) -> set[str]:
     # viser offers no public listing of scene nodes; its name -> handle map is the ground truth.
-    names = handle.server.scene._handle_from_node_name
+    names = view.client.scene._handle_from_node_name
     return {name for name, node in names.items() if name.startswith(prefix) and not node._impl.removed}
 
 
@@ -95,9 +158,9 @@ def test_serves_its_bundled_client_on_a_free_port(handle: ViewerHandle) -> None:
     assert re.findall(r'(?:src|href)="(https?://[^"]+)"', page) == []
 
 
-def test_first_checkpoint_is_shown_and_broken_ones_are_skipped(handle: ViewerHandle) -> None:
-    assert handle.view.viewer.checkpoint_ids == [CCDST, LANDER]
-    assert handle.view.gui_checkpoint.options == (CCDST, LANDER)
+def test_first_checkpoint_is_shown_and_broken_ones_are_skipped(tab: ViserClient) -> None:
+    assert tab.view.viewer.checkpoint_ids == [CCDST, LANDER]
+    assert tab.view.gui_checkpoint.options == (CCDST, LANDER)
 
 
 def test_unknown_checkpoint_and_empty_folder_are_user_errors(checkpoints_dir: Path, tmp_path: Path) -> None:
@@ -112,12 +175,12 @@ def test_unknown_checkpoint_and_empty_folder_are_user_errors(checkpoints_dir: Pa
 def test_checkpoints_trained_later_appear_in_the_picker(checkpoints_dir: Path, tmp_path: Path) -> None:
     folder = tmp_path / "checkpoints"
     shutil.copytree(checkpoints_dir / CCDST, folder / CCDST)
-    with start_viewer(folder, port=0) as viewer:
-        assert viewer.view.gui_checkpoint.options == (CCDST,)
+    with start_viewer(folder, port=0) as viewer, ViserClient(viewer) as first:
+        assert first.view.gui_checkpoint.options == (CCDST,)
         shutil.copytree(checkpoints_dir / LANDER, folder / "a-newer-one")
-        viewer.view.refresh_checkpoints()  # what a browser connecting triggers
-        assert viewer.view.gui_checkpoint.options == ("a-newer-one", CCDST)
-        assert viewer.view.gui_checkpoint.value == CCDST  # the shown checkpoint stays
+        with ViserClient(viewer) as later:  # a tab opened (or reloaded) later
+            assert later.view.gui_checkpoint.options == ("a-newer-one", CCDST)
+            assert later.view.gui_checkpoint.value == CCDST  # the default checkpoint stays
 
 
 def test_pcn_viser_is_registered() -> None:
@@ -127,10 +190,10 @@ def test_pcn_viser_is_registered() -> None:
 
 
 # ---------------------------------------------------------------------- the front
-def test_one_clickable_point_per_front_point(handle: ViewerHandle, view: ViserFrontView) -> None:
+def test_one_clickable_point_per_front_point(view: ViserFrontView) -> None:
     front = view.viewer.checkpoint.front.points
     assert len(view.point_handles) == len(front) > 0
-    assert _live_nodes(handle, "/objective_space/front/") == {
+    assert _live_nodes(view, "/objective_space/front/") == {
         f"/objective_space/front/point_{i}" for i in range(len(front))
     }
     positions = np.array([h.position for h in view.point_handles])
@@ -144,9 +207,7 @@ def test_two_objective_front_uses_the_horizon_as_third_axis(view: ViserFrontView
     assert [d.value for d in view.gui_axes] == ["time", "treasure", HORIZON]
 
 
-def test_clicking_a_point_ends_where_pcn_eval_says(
-    handle: ViewerHandle, view: ViserFrontView, checkpoints_dir: Path
-) -> None:
+def test_clicking_a_point_ends_where_pcn_eval_says(view: ViserFrontView, checkpoints_dir: Path) -> None:
     seed = 3
     view.gui_seed.value = seed
     expected = evaluate_checkpoint(checkpoints_dir / CCDST, episodes=1, seed=seed)["points"]
@@ -166,7 +227,7 @@ def test_clicking_a_point_ends_where_pcn_eval_says(
         np.testing.assert_allclose(desired.position, view.viewer.desired_position(trace), atol=1e-9)
         # The clicked command is now in the inputs, ready to be edited and run again.
         assert [h.value for h in view.gui_returns] == [round(v, 3) for v in point.desired_return]
-    assert len(view.viewer.traces) == 2 and len(_live_nodes(handle, "/objective_space/rollouts/r1/")) >= 4
+    assert len(view.viewer.traces) == 2 and len(_live_nodes(view, "/objective_space/rollouts/r1/")) >= 4
 
 
 def test_run_button_rolls_out_the_typed_command(view: ViserFrontView) -> None:
@@ -183,19 +244,17 @@ def test_run_button_rolls_out_the_typed_command(view: ViserFrontView) -> None:
     assert (trace.length, trace.command.seed, trace.command.desired_horizon) == (length, 7, 3.0)
 
 
-def test_ccdst_panel_draws_the_seabed_and_where_the_submarine_stopped(
-    handle: ViewerHandle, view: ViserFrontView
-) -> None:
+def test_ccdst_panel_draws_the_seabed_and_where_the_submarine_stopped(view: ViserFrontView) -> None:
     from agent.envs.ccdst import treasure_value
 
-    assert {"/environment/seabed", "/environment/surface"} <= _live_nodes(handle, "/environment/")
+    assert {"/environment/seabed", "/environment/surface"} <= _live_nodes(view, "/environment/")
     trace = _finished(view.on_point_click(0))
     assert trace.observations.shape == (trace.length + 1, 2)  # the reset position and one per step
     np.testing.assert_allclose(trace.observations[0], [0.0, 0.0])
     if trace.achieved_return[1] > 0:  # it found treasure: its last position is where it lies
         distance = float(np.hypot(*trace.observations[-1]))
         assert treasure_value(distance) == pytest.approx(trace.achieved_return[1], abs=1e-4)
-    assert f"/environment/rollouts/r{trace.number}/path" in _live_nodes(handle, "/environment/")
+    assert f"/environment/rollouts/r{trace.number}/path" in _live_nodes(view, "/environment/")
 
 
 def test_switching_axes_redraws_points_and_paths(view: ViserFrontView) -> None:
@@ -215,20 +274,20 @@ def test_switching_axes_redraws_points_and_paths(view: ViserFrontView) -> None:
         view.set_axes(AxisChoice("time", "fuel", HORIZON))
 
 
-def test_several_rollouts_stay_until_clear(handle: ViewerHandle, view: ViserFrontView) -> None:
+def test_several_rollouts_stay_until_clear(view: ViserFrontView) -> None:
     traces = [_finished(view.on_point_click(i)) for i in (0, 1)]
     assert len({t.colour for t in traces}) == 2
     assert set(view.rollout_nodes) == {0, 1}
     assert "#2" in view.gui_legend.content
     view.clear()
     assert view.rollout_nodes == {} and view.viewer.traces == []
-    assert _live_nodes(handle, "/objective_space/rollouts/") == set()
-    assert _live_nodes(handle, "/environment/rollouts/") == set()
+    assert _live_nodes(view, "/objective_space/rollouts/") == set()
+    assert _live_nodes(view, "/environment/rollouts/") == set()
     assert "#1" not in view.gui_legend.content
     assert len(view.point_handles) == len(view.viewer.checkpoint.front.points)  # the front stays
 
 
-def test_checkpoint_picker_shows_the_four_objective_lander(handle: ViewerHandle, view: ViserFrontView) -> None:
+def test_checkpoint_picker_shows_the_four_objective_lander(view: ViserFrontView) -> None:
     _finished(view.on_point_click(0))
     view.gui_checkpoint.value = LANDER
     viewer = view.viewer
@@ -244,7 +303,7 @@ def test_checkpoint_picker_shows_the_four_objective_lander(handle: ViewerHandle,
         assert viewer.axes.colour in [name for name in varying if name not in names[:3]] or not varying
     assert len(view.gui_returns) == 4
     assert len(view.point_handles) == len(viewer.checkpoint.front.points)
-    assert "/environment/pad" in _live_nodes(handle, "/environment/")
+    assert "/environment/pad" in _live_nodes(view, "/environment/")
     trace = _finished(view.on_point_click(0))
     panel_path = view.viewer.panel_path(trace)
     assert panel_path is not None and panel_path.shape == (trace.length + 1, 3)
@@ -273,8 +332,9 @@ def test_stop_frees_the_port_and_every_thread(checkpoints_dir: Path) -> None:
     viewer = start_viewer(checkpoints_dir, CCDST, port=0)
     port = viewer.port
     _get(viewer.url)
-    _finished(viewer.view.on_point_click(0))
-    viewer.stop()
+    with ViserClient(viewer) as tab:
+        _finished(tab.view.on_point_click(0))
+        viewer.stop()
     viewer.stop()  # a second stop is harmless
     deadline = time.monotonic() + 10
     while {t for t in threading.enumerate() if t.is_alive()} - before and time.monotonic() < deadline:
@@ -337,6 +397,89 @@ def test_a_constant_fourth_objective_does_not_colour_the_front() -> None:
 def test_the_view_links_back_to_the_dashboard_that_started_it(checkpoints_dir: Path) -> None:
     handle = start_viewer(checkpoints_dir, port=0, dashboard_url="http://127.0.0.1:8123/")
     try:
-        assert "(http://127.0.0.1:8123/)" in handle.view.gui_back.content
+        with ViserClient(handle) as tab:
+            assert f"(http://127.0.0.1:8123/?checkpoint={CCDST})" in tab.view.gui_back.content
+    finally:
+        handle.stop()
+
+
+# ---------------------------------------------------------------------- one view per tab
+def _wait_for(condition: Any, what: str) -> None:
+    deadline = time.monotonic() + TIMEOUT
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+def test_each_tab_has_its_own_checkpoint_axes_and_rollouts(handle: ViewerHandle) -> None:
+    with ViserClient(handle) as left, ViserClient(handle) as right:
+        assert left.client_id != right.client_id and left.view is not right.view
+        ccdst_points = len(right.view.viewer.checkpoint.front.points)
+        _finished(right.view.on_point_click(0))
+        left.view.gui_checkpoint.value = LANDER  # what the dropdown does in one tab
+        _finished(left.view.on_point_click(1))
+        assert left.view.viewer.checkpoint_id == LANDER and right.view.viewer.checkpoint_id == CCDST
+        assert right.view.gui_checkpoint.value == CCDST and len(right.view.gui_returns) == 2
+        assert len(right.view.point_handles) == ccdst_points
+        assert _live_nodes(right.view, "/environment/pad") == set()  # the lander's panel is left's alone
+        assert "/environment/pad" in _live_nodes(left.view, "/environment/")
+        assert [t.checkpoint_id for t in right.view.viewer.traces] == [CCDST]
+        assert [t.checkpoint_id for t in left.view.viewer.traces] == [LANDER]
+        # Nothing reached the server-wide scene that every tab sees.
+        assert _live_nodes_of(handle.server.scene, "/objective_space/") == set()
+        right.view.gui_axes[0].value = "treasure"
+        assert left.view.viewer.axes.x != "treasure"
+        gone = left.client_id
+    _wait_for(lambda: gone not in handle.clients.views, "a closed tab's view was kept")
+
+
+def _live_nodes_of(scene: Any, prefix: str) -> set[str]:
+    names = scene._handle_from_node_name
+    return {name for name, node in names.items() if name.startswith(prefix) and not node._impl.removed}
+
+
+def test_a_link_opens_on_the_checkpoint_and_point_explore_shows(handle: ViewerHandle) -> None:
+    from server.viser_view.sessions import open_path
+
+    with ViserClient(handle, open_path(LANDER, 2)) as tab:
+        view = tab.view
+        assert view.viewer.checkpoint_id == LANDER and view.gui_checkpoint.value == LANDER
+        _wait_for(lambda: "#1: achieved" in view.gui_status.content, "the linked point was not rolled out")
+        trace = view.viewer.traces[0]
+        point = view.viewer.checkpoint.front.points[1]  # point 2 as Explore numbers them
+        assert trace.command.source == "front point 2"
+        assert trace.command.desired_return == tuple(point.desired_return)
+        assert view.last_point == 1
+    with ViserClient(handle, open_path("no-such-checkpoint", 1)) as tab:
+        assert tab.view.viewer.checkpoint_id == CCDST  # the default, and the status says why
+        assert "no-such-checkpoint" in tab.view.gui_status.content
+    with ViserClient(handle, open_path(CCDST, 999)) as tab:
+        assert tab.view.viewer.traces == [] and "no front point 999" in tab.view.gui_status.content
+
+
+def test_open_paths_round_trip_odd_checkpoint_names() -> None:
+    from server.viser_view.sessions import OpenRequest, open_path, parse_open_path
+
+    for name in ("lunar-lander", "a b&c?d", "ünïcode"):
+        assert parse_open_path(open_path(name, 3)) == OpenRequest(name, 3)
+        assert parse_open_path(open_path(name)) == OpenRequest(name, None)
+    assert parse_open_path("/") == OpenRequest() == parse_open_path("/elsewhere/x")
+
+
+def test_the_way_back_opens_explore_on_this_tabs_checkpoint_and_point(checkpoints_dir: Path) -> None:
+    from urllib.parse import parse_qs, urlsplit
+
+    handle = start_viewer(checkpoints_dir, port=0, dashboard_url="http://127.0.0.1:8123/")
+    try:
+        with ViserClient(handle) as tab:
+            view = tab.view
+            view.gui_checkpoint.value = LANDER
+            _finished(view.on_point_click(2))
+            url = view.explore_url()
+            assert url is not None and url.startswith("http://127.0.0.1:8123/?")
+            assert parse_qs(urlsplit(url).query) == {"checkpoint": [LANDER], "point": ["3"]}
+            assert f"({url})" in view.gui_back.content
+            view.gui_checkpoint.value = CCDST  # another checkpoint: no point of it shown yet
+            assert parse_qs(urlsplit(view.explore_url() or "").query) == {"checkpoint": [CCDST]}
     finally:
         handle.stop()
