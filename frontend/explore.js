@@ -5,9 +5,11 @@ import { History } from "./history.js";
 import { COLORS, draw, front2D, front3D, frontCounts, parallel, projections, scatterMatrix } from "./plots.js";
 import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { EpisodeView } from "./episode.js";
+import { wireExports } from "./export.js";
+import { checkpointOptions, evaluationFact, keptEvaluations } from "./time_travel.js";
 import { ReliabilityPanel } from "./reliability.js";
 import { sideBySideUrl } from "./trade_offs.js";
-import { $, banner, checkHealthNow, checkpointLabel, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
+import { $, banner, checkHealthNow, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
 
 const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
 const MAX_SEED = 2 ** 31 - 1; // until the server's hello says (limits.max_seed)
@@ -50,6 +52,7 @@ async function main() {
     onShare: () => readForm().command && updateUrl(readForm().command),
   });
   wireForm();
+  wireExports(() => ({ checkpoint: state.summary?.id, query: state.query, history: queries.entries }));
   wireClient();
   queries.onRerun = (entry) => rerun(entry);
   queries.render();
@@ -60,14 +63,15 @@ async function main() {
 async function loadCheckpoints() {
   const select = $("#checkpoint-select");
   try {
-    state.checkpoints = await getJSON(paths.checkpoints());
+    // the checkpoints, then every run's kept evaluations (ids "<run id>@<step>", time_travel.js)
+    state.checkpoints = [...(await getJSON(paths.checkpoints())), ...(await keptEvaluations())];
   } catch (error) {
     banner.show("checkpoints", "error", `Could not list the checkpoints: ${error.message}`, [{ label: "Try again", onClick: loadCheckpoints }]);
     return;
   }
   banner.clear("checkpoints");
   const usable = state.checkpoints.filter((c) => c.status === "ok");
-  select.replaceChildren(...state.checkpoints.map((c) => el("option", { value: c.id, disabled: c.status !== "ok" }, checkpointLabel(c))));
+  select.replaceChildren(...checkpointOptions(state.checkpoints));
   select.disabled = usable.length === 0;
   if (!usable.length) {
     select.replaceChildren(el("option", {}, "No checkpoints on this server"));
@@ -144,6 +148,8 @@ function renderFacts() {
     ["Trained for", fmtSteps(summary.steps)],
     ["Front", frontCountText(front.points)],
   ];
+  const evaluation = evaluationFact(summary);
+  if (evaluation) facts.push(evaluation);
   if (metrics.hypervolume !== undefined) facts.push(["Hypervolume", fmt(metrics.hypervolume)]);
   if (metrics.hypervolume_ratio !== undefined && metrics.hypervolume_ratio !== null) facts.push(["Vs. best possible", `${Math.round(metrics.hypervolume_ratio * 100)}% of its hypervolume`]);
   $("#checkpoint-facts").replaceChildren(...facts.flatMap(([term, value]) => [el("div", { class: "fact" }, el("dt", {}, term), el("dd", {}, value))]));

@@ -3,6 +3,7 @@
 
 import { ApiError, getJSON, paths, postJSON } from "./api.js";
 import { COLORS, axis, baseLayout, curve, draw, parallel, scatterMatrix } from "./plots.js";
+import { evaluationId, keptSteps } from "./time_travel.js";
 import { $, banner, el, envName, fmt, fmtDuration, fmtSteps, envShortName, fmtTime, objectiveNames, renderHeader } from "./ui.js";
 
 const RUNS_POLL_MS = 3000;
@@ -113,6 +114,7 @@ function selectRun(id) {
   state.run = state.runs.find((r) => r.id === id) ?? null;
   state.metrics = new Map();
   state.fronts = [];
+  state.kept = new Set();
   state.frontIndex = -1;
   state.lastEventId = null;
   state.names = [];
@@ -244,10 +246,24 @@ function addMetrics(rows) {
 
 function addFront(snapshot) {
   state.fronts.push(snapshot);
+  refreshKept();
   if (!state.names.length) state.names = namesFor(snapshot);
   const follow = $("#follow-latest").checked;
   if (follow || state.frontIndex < 0) state.frontIndex = state.fronts.length - 1;
   scheduleDraw();
+}
+
+/** Which evaluations' networks the run kept (time travel), asked again as fronts arrive (debounced). */
+let keptTimer = null;
+function refreshKept() {
+  clearTimeout(keptTimer);
+  const id = state.selected;
+  keptTimer = setTimeout(async () => {
+    const steps = await keptSteps(id);
+    if (state.selected !== id) return;
+    state.kept = steps;
+    scheduleDraw();
+  }, 250);
 }
 
 function namesFor(snapshot) {
@@ -379,7 +395,9 @@ function drawEvolution() {
   $("#axis-pickers").hidden = dims <= 2 || all;
   $("#evolution-parallel").hidden = !all;
   const kept = current.step === keptStep() ? " · kept (the run's result)" : "";
-  label.textContent = `evaluation ${index + 1} of ${count} · step ${current.step.toLocaleString("en-US")}${kept}`;
+  const travel = state.kept?.has(current.step) ? " · network kept: click a dot to roll it out" : "";
+  label.textContent = `evaluation ${index + 1} of ${count} · step ${current.step.toLocaleString("en-US")}${kept}${travel}`;
+  node.dataset.keptNetwork = travel ? "yes" : "no";
   const x = Number($("#axis-x").value || 0);
   const y = Number($("#axis-y").value || 1);
   const names = state.names.length ? state.names : ["objective 1", "objective 2"];
@@ -430,14 +448,18 @@ function purge(node) {
 function wireEvolutionClicks(node) {
   if (node.dataset.wired) return;
   node.dataset.wired = "yes";
-  node.on("plotly_click", (event) => {
+  node.on("plotly_click", async (event) => {
     const hit = (event.points ?? []).find((p) => p.data?.meta === "current" || p.data?.meta === "front");
     if (!hit) return;
     const index = Array.isArray(hit.customdata) ? hit.customdata[0] : hit.customdata ?? hit.pointIndex;
     const current = state.fronts[state.frontIndex];
     const point = current?.points.filter((p) => p.achieved_return)[index];
-    const id = state.run?.checkpoint_id;
     if (!point) return;
+    // Time travel: the network of the evaluation shown, when the run kept it (asked afresh: a live
+    // run keeps more, and thins old ones); else the run's checkpoint.
+    const runId = state.selected;
+    const kept = point.desired_return && (await keptSteps(runId)).has(current.step);
+    const id = kept ? evaluationId(runId, current.step) : state.run?.checkpoint_id;
     if (!id || !point.desired_return) {
       banner.show("explore", "info", "This run has no checkpoint to explore yet: its points can be run once it has saved one.");
       return;

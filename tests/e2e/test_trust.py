@@ -510,7 +510,8 @@ def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_
     click_point(page, splom_position(page, "evolution-plot", 0, 0, 1))
     page.wait_for_url("**/?checkpoint=*")
     params = parse_qs(urlsplit(page.url).query)
-    assert params["checkpoint"] == [LANDER]
+    # the run kept that evaluation's network (time travel): the click rolls out that network
+    assert params["checkpoint"] == [f"{run_id}@{fronts[-1]['step']}"]
     assert [float(v) for v in params["return"][0].split(",")] == pytest.approx(target["desired_return"])
 
 
