@@ -10,6 +10,7 @@ import { checkpointOptions, evaluationFact, keptEvaluations } from "./time_trave
 import { ReliabilityPanel } from "./reliability.js";
 import { sideBySideUrl } from "./trade_offs.js";
 import { $, banner, checkHealthNow, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
+import { setViserTarget } from "./ui.js";
 
 const SPEEDS = { slow: 5, normal: 20, fast: 60, max: null };
 const MAX_SEED = 2 ** 31 - 1; // until the server's hello says (limits.max_seed)
@@ -92,6 +93,12 @@ async function loadCheckpoints() {
     run(command);
     reliability.resume(params);
   }
+  // The 3-D view's way back: ?checkpoint=...&point=N (numbered from 1) runs that front point.
+  const point = Number(params.get("point"));
+  if (!command && chosen.id === wanted && Number.isInteger(point) && state.front?.points[point - 1]) {
+    await Promise.race([client.ready(), new Promise((resolve) => setTimeout(resolve, 5000))]);
+    runPoint(point - 1);
+  }
 }
 
 function commandFromUrl(params) {
@@ -111,6 +118,7 @@ async function selectCheckpoint(id) {
   const summary = state.checkpoints.find((c) => c.id === id);
   state.summary = summary;
   state.query = null;
+  setViserTarget({ checkpoint: id }); // the header's 3-D view link opens on what Explore shows
   try {
     const [detail, front] = await Promise.all([getJSON(paths.checkpoint(id)), getJSON(paths.front(id))]);
     state.detail = detail;
@@ -632,6 +640,7 @@ async function run(command) {
     return;
   }
   performance.mark("pcn:start-sent");
+  setViserTarget({ checkpoint, point: command.point ? command.point.index + 1 : null });
   state.sent += 1;
   state.shown = state.sent;
   $("#episode").dataset.fps = fps === null ? "" : String(fps);

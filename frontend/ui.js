@@ -168,8 +168,12 @@ export function renderHeader(active) {
   pollHealth();
 }
 
+let viserUrl = null;
+let viserTarget = null; // {checkpoint, point (from 1)}: what the page shows, for the 3-D view to open on
+
 /** The 3-D view's link, shown when the server started one beside itself. */
 function showViserLink(url) {
+  viserUrl = url;
   const nav = $("#app-header nav");
   if (!nav) return;
   let link = nav.querySelector("a.viser-link");
@@ -181,7 +185,26 @@ function showViserLink(url) {
     link = el("a", { class: "viser-link", target: "_blank", rel: "noopener", title: "The front and rollouts in 3-D (viser), in a new tab" }, "3-D view ↗");
     nav.append(link);
   }
-  link.href = url;
+  link.href = viserHref(url, viserTarget);
+}
+
+/** Open the 3-D view on `checkpoint` (and front point `point`, numbered from 1) from now on. */
+export function setViserTarget(target) {
+  viserTarget = target?.checkpoint ? target : null;
+  if (viserUrl) showViserLink(viserUrl);
+}
+
+/**
+ * The 3-D view's address for a checkpoint and point. Viser's page connects to the websocket its
+ * `websocket` parameter names, and the 3-D view reads what to open from that socket's path
+ * (/open/<checkpoint>/<point>, server/viser_view/sessions.py).
+ */
+export function viserHref(url, target) {
+  const base = url.replace(/\/+$/, "");
+  if (!target?.checkpoint) return `${base}/`;
+  const point = Number.isInteger(target.point) && target.point >= 1 ? `/${target.point}` : "";
+  const socket = `${base.replace(/^http/, "ws")}/open/${encodeURIComponent(target.checkpoint)}${point}`;
+  return `${base}/?websocket=${encodeURIComponent(socket)}`;
 }
 
 function brandMark() {
