@@ -30,9 +30,8 @@ from PIL import Image
 from agent.checkpoint import Checkpoint
 from agent.command import Command
 from agent.rollout import rollout_command
+from server.schemas import MAX_CLIP_FRAMES
 
-MAX_CLIP_FRAMES = 300
-"""Most frames in one clip; longer episodes keep every stride-th step's frame."""
 MAX_CLIP_BYTES = 40 * 1024 * 1024
 """An encoded clip larger than this is refused (HTTP 413)."""
 
@@ -72,13 +71,20 @@ def _downscale(frame: np.ndarray, width: int) -> np.ndarray:
     return array[: array.shape[0] - array.shape[0] % 2, : array.shape[1] - array.shape[1] % 2]
 
 
-def record_clip(checkpoint: Checkpoint, command: Command, seed: int | None, max_steps: int, width: int) -> Clip:
+def record_clip(
+    checkpoint: Checkpoint,
+    command: Command,
+    seed: int | None,
+    max_steps: int,
+    width: int,
+    max_frames: int = MAX_CLIP_FRAMES,
+) -> Clip:
     """Roll the command out once and keep the frames a clip shows (blocking: a rollout thread's work).
 
     The frames are the env's render after steps 0, stride, 2 * stride, ... and after the last step,
     where the stride (`clip_stride` of the episode's length) doubles whenever the frames would
-    otherwise pass MAX_CLIP_FRAMES: so the length need not be known in advance, and only the
-    frames kept are rendered."""
+    otherwise pass `max_frames`: so the length need not be known in advance, and only the frames
+    kept are rendered (MuJoCo's software rendering here takes a tenth of a second and more each)."""
     env = checkpoint.make_env(render_mode="rgb_array")
     frames: list[np.ndarray] = []
     steps: list[int] = []
@@ -91,7 +97,7 @@ def record_clip(checkpoint: Checkpoint, command: Command, seed: int | None, max_
             if record.t % stride == 0:
                 frames.append(_downscale(np.asarray(env.render()), width))  # as the stream renders it
                 steps.append(record.t)
-                if len(frames) > MAX_CLIP_FRAMES:
+                if len(frames) > max_frames:
                     stride *= 2
                     kept = [k for k, t in enumerate(steps) if t % stride == 0]
                     frames, steps = [frames[k] for k in kept], [steps[k] for k in kept]

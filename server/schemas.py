@@ -230,6 +230,8 @@ class RunEvaluations(_Out):
 
 # ----------------------------------------------------------------------------- exports
 MAX_CLIP_WIDTH = 640
+MAX_CLIP_FRAMES = 300
+"""Most frames of a clip (server/exports.py thins longer episodes)."""
 MAX_REPORT_POINTS = 8
 
 
@@ -242,6 +244,12 @@ class ClipRequest(_In):
     format: Literal["gif", "mp4"] = "gif"
     fps: float = Field(default=20.0, ge=1.0, le=60.0, description="frames a second of the clip")
     width: int = Field(default=400, ge=64, le=MAX_CLIP_WIDTH, description="frames wider than this are downscaled")
+    max_frames: int = Field(
+        default=MAX_CLIP_FRAMES,
+        ge=2,
+        le=MAX_CLIP_FRAMES,
+        description="most frames (a longer episode keeps every stride-th step's, stride a power of two, and the last)",
+    )
 
 
 class ReportRequest(_In):
@@ -255,6 +263,7 @@ class ReportRequest(_In):
     seed: int | None = Field(default=0, ge=0, le=MAX_SEED, description="seed of each trade-off's clip episode")
     clips: bool = Field(default=True, description="record a GIF of each trade-off's episode")
     width: int = Field(default=320, ge=64, le=MAX_CLIP_WIDTH, description="width of the clips' frames")
+    clip_frames: int = Field(default=40, ge=2, le=MAX_CLIP_FRAMES, description="most frames of each clip")
 
     @field_validator("points")
     @classmethod

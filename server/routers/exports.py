@@ -60,7 +60,7 @@ def _command(checkpoint: Checkpoint, desired_return: list[float], horizon: int, 
 
 
 def _make_clip(checkpoint: Checkpoint, command: Command, request: ClipRequest, max_steps: int) -> tuple[bytes, Clip]:
-    clip = record_clip(checkpoint, command, request.seed, max_steps, request.width)
+    clip = record_clip(checkpoint, command, request.seed, max_steps, request.width, request.max_frames)
     return encode_clip(clip.frames, request.format, request.fps), clip
 
 
@@ -116,7 +116,7 @@ def _report_items(
         command = Command.for_checkpoint(checkpoint, point.desired_return, round(point.desired_horizon), max_horizon)
         clip = gif = None
         if request.clips:
-            clip = record_clip(checkpoint, command, request.seed, max_steps, request.width)
+            clip = record_clip(checkpoint, command, request.seed, max_steps, request.width, request.clip_frames)
             gif = encode_clip(clip.frames, "gif", 20.0)
         items.append(
             ReportItem(

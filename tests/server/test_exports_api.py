@@ -6,6 +6,7 @@ import base64
 import json
 import math
 import re
+from pathlib import Path
 from typing import Any
 
 import imageio.v3 as iio
@@ -108,3 +109,31 @@ def test_the_report_is_one_offline_file_with_the_fronts_numbers(client: Any, tra
     ]
     assert client.post(f"/api/checkpoints/{CCDST}/report", json={"points": [999]}).status_code == 422
     assert client.post(f"/api/checkpoints/{CCDST}/report", json={"points": [0, 0]}).status_code == 422
+
+
+BUNDLED = Path(__file__).resolve().parents[2] / "checkpoints"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in BUNDLED.iterdir() if (p / "checkpoint.json").is_file()))
+def test_every_bundled_checkpoint_exports_a_clip_and_a_report(make_client: Any, name: str) -> None:
+    client = make_client(checkpoints_dir=BUNDLED)
+    checkpoint = load_checkpoint(BUNDLED / name)
+    point = checkpoint.front.points[0]
+    command = {"desired_return": point.desired_return, "desired_horizon": round(point.desired_horizon)}
+    # few small frames: MuJoCo renders in software here, a fraction of a second a frame
+    response = client.post(f"/api/checkpoints/{name}/clips", json={**command, "width": 64, "max_frames": 6})
+    assert response.status_code == 200, response.text
+    env = checkpoint.make_env()
+    achieved, length = run_episode(
+        checkpoint.policy, env, np.array(point.desired_return), round(point.desired_horizon), 0
+    )
+    env.close()
+    stride = clip_stride(length, 6)
+    frames = iio.imread(response.content, extension=".gif", index=None)
+    assert len(frames) == math.ceil(length / stride) + (1 if (length - 1) % stride else 0)
+    assert int(response.headers["x-episode-length"]) == length
+    np.testing.assert_allclose(json.loads(response.headers["x-achieved-return"]), achieved, atol=1e-5)
+    page = client.post(f"/api/checkpoints/{name}/report", json={"clips": False}).text
+    data = json.loads(re.search(r"<script type='application/json' id='report-data'>(.*?)</script>", page, re.S)[1])
+    assert [p["achieved_return"] for p in data["points"]] == [p.achieved_return for p in checkpoint.front.points]
+    assert data["objective_names"] == checkpoint.meta.spaces.objective_names and len(data["chosen"]) >= 1
