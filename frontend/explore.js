@@ -5,6 +5,7 @@ import { History } from "./history.js";
 import { COLORS, draw, front2D, front3D, frontCounts, parallel, projections, scatterMatrix } from "./plots.js";
 import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { EpisodeView } from "./episode.js";
+import { OutcomeMapPanel } from "./outcome_map.js";
 import { wireExports } from "./export.js";
 import { checkpointOptions, evaluationFact, keptEvaluations } from "./time_travel.js";
 import { ReliabilityPanel } from "./reliability.js";
@@ -39,12 +40,14 @@ const state = {
 const client = new RolloutClient({ url: defaultSocketUrl(token()) });
 const queries = new History();
 let episode;
+let outcomeMap;
 let reliability;
 
 // ----------------------------------------------------------------------------- start-up
 async function main() {
   renderHeader("explore");
   episode = new EpisodeView();
+  outcomeMap = new OutcomeMapPanel({ summary: () => state.summary, front: () => state.front, play: playFromMap, redraw: () => state.front && drawFront() });
   reliability = new ReliabilityPanel({
     command: () => readForm().command ?? null,
     checkpoint: () => state.summary,
@@ -93,6 +96,7 @@ async function loadCheckpoints() {
     run(command);
     reliability.resume(params);
   }
+  if (chosen.id === wanted) outcomeMap.resume(params);
   // The 3-D view's way back: ?checkpoint=...&point=N (numbered from 1) runs that front point.
   const point = Number(params.get("point"));
   if (!command && chosen.id === wanted && Number.isInteger(point) && state.front?.points[point - 1]) {
@@ -137,6 +141,7 @@ async function selectCheckpoint(id) {
   episode.configure({ names: state.front.names, envId: summary.env_id, action: state.detail.spaces?.action ?? null });
   $("#result").hidden = true;
   reliability.configure(summary);
+  outcomeMap.configure(summary, state.front);
   drawFront();
 }
 
@@ -204,6 +209,7 @@ function drawFront() {
   else if (dims === 3) figures.push(["front-3d", front3D(front, { query: shown, uirevision })], ["front-projections", projections(front, { query: shown, uirevision })]);
   else figures.push(["front-parallel", parallel(front, { query: shown, uirevision, ranges: parallelRanges(front, shown), narrow: host.clientWidth < 640 })], ["front-splom", scatterMatrix(front, { query: shown, uirevision })]);
   reliability?.decorate(figures, front.id);
+  outcomeMap?.decorate(figures, front.id);
   renderPointsTable();
   return Promise.all(figures.map(([id, figure]) => draw($(`#${id}`), figure).then((node) => {
     wireFrontClicks(node, dims);
@@ -328,6 +334,16 @@ function frontPointUnder(event, node) {
     if (distance < bestDistance) [best, bestDistance] = [i, distance];
   });
   return best === null ? null : { customdata: best };
+}
+
+/** A command from the outcome map or the constraints: a front point's own (judged against the dot) or a cell's. */
+function playFromMap(command) {
+  if (command.pointIndex !== undefined) runPoint(command.pointIndex);
+  else {
+    fillForm(command);
+    run(command);
+  }
+  $("#episode").scrollIntoView({ behavior: "smooth", block: "nearest" });
 }
 
 /** Roll out front point `index`'s own command: the page then says whether the dot was reproduced. */
@@ -569,6 +585,7 @@ export function shareUrl(checkpoint, command, speed = $("#speed")?.value) {
   params.set("seed", command.seed === null || command.seed === undefined ? "" : String(command.seed));
   if (speed && speed !== "auto") params.set("speed", speed);
   for (const [key, value] of reliability?.params(command) ?? []) params.append(key, value);
+  for (const [key, value] of outcomeMap?.params() ?? []) params.append(key, value);
   return `${location.origin}${location.pathname}?${params}`;
 }
 
@@ -756,6 +773,7 @@ function finish(done) {
   Object.assign(query, { achieved_return: done.achieved_return, length: done.length, reason: done.reason, seed: done.seed });
   episode.done(done);
   renderResult(done);
+  outcomeMap.episodeDone(done);
   query.entry = queries.add({
     checkpoint: done.checkpoint,
     env_id: state.summary.env_id,
