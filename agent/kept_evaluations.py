@@ -10,8 +10,8 @@ next to the run store:
 that evaluation measured and `checkpoint.json` the run's metadata at that step (its `steps` is the
 step, its `metrics` the evaluation's indicators). A retention limit (`PCNConfig.keep_evaluations`)
 bounds how many a run keeps: past it the evaluation whose removal leaves the smallest gap between
-its neighbours is removed (the first and the latest always stay), which thins old evaluations
-evenly as a run goes on. Removal renames the folder to a hidden name first, so a reader sees a
+its neighbours is removed (the first, the latest and the best by hypervolume so far stay), which
+thins old evaluations evenly as a run goes on. Removal renames the folder to a hidden name first, so a reader sees a
 kept evaluation whole or not at all.
 
 The folder is written before the evaluation's front reaches the run store (the trainer calls
@@ -66,30 +66,33 @@ def kept_steps(folder: str | Path) -> list[int]:
     return sorted(int(name) for name in names if STEP_PATTERN.fullmatch(name))
 
 
-def steps_to_drop(steps: list[int], limit: int) -> list[int]:
+def steps_to_drop(steps: list[int], limit: int, protected: frozenset[int] = frozenset()) -> list[int]:
     """Which of `steps` (ascending) to remove so at most `limit` remain, thinning evenly: each time
     the interior step whose neighbours are closest together goes (the older one on a tie); the
-    first and the last stay while `limit` >= 2. `limit` 0 keeps none, 1 only the last."""
+    first and the last stay while `limit` >= 2, and so do `protected` steps (the best evaluation so
+    far) as long as something else can go. `limit` 0 keeps none, 1 only the last."""
     kept = list(steps)
     dropped: list[int] = []
     if limit <= 0:
         return kept
     while len(kept) > limit:
         if limit == 1:
-            dropped.extend(kept[:-1])
-            return dropped
-        gaps = [kept[i + 1] - kept[i - 1] for i in range(1, len(kept) - 1)]
-        index = 1 + gaps.index(min(gaps))
-        dropped.append(kept.pop(index))
+            return dropped + kept[:-1]
+        gaps = [(kept[i + 1] - kept[i - 1], i) for i in range(1, len(kept) - 1) if kept[i] not in protected]
+        if not gaps:  # everything in between is protected: thin those too
+            gaps = [(kept[i + 1] - kept[i - 1], i) for i in range(1, len(kept) - 1)]
+        dropped.append(kept.pop(min(gaps)[1]))
     return dropped
 
 
 class EvaluationKeeper:
-    """Writes each evaluation's network into a run's evals folder and keeps at most `limit` of them."""
+    """Writes each evaluation's network into a run's evals folder and keeps at most `limit` of them;
+    the one with the highest hypervolume so far is not thinned (a keep_best run's result)."""
 
     def __init__(self, folder: Path, limit: int = DEFAULT_KEEP_EVALUATIONS) -> None:
         self.folder = Path(folder)
         self.limit = limit
+        self.best: tuple[float, int] | None = None
 
     def keep(self, step: int, model: PCNModel, meta: dict[str, Any], points: list[dict[str, Any]]) -> Path | None:
         """Save the evaluation at `step` (a checkpoint folder) and thin the folder; None when keeping is off."""
@@ -97,7 +100,11 @@ class EvaluationKeeper:
             return None
         self.folder.mkdir(parents=True, exist_ok=True)
         target = save_checkpoint(self.folder / str(int(step)), model, {**meta, "steps": int(step)}, points)
-        for old in steps_to_drop(kept_steps(self.folder), self.limit):
+        hypervolume = meta.get("metrics", {}).get("hypervolume")
+        if isinstance(hypervolume, float) and (self.best is None or hypervolume >= self.best[0]):
+            self.best = (hypervolume, int(step))  # ties: the later one, as keep_best chooses
+        protected = frozenset() if self.best is None else frozenset({self.best[1]})
+        for old in steps_to_drop(kept_steps(self.folder), self.limit, protected):
             self._remove(old)
         return target
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from agent.checkpoint import Checkpoint, CheckpointMeta, FrontFile
 from agent.kept_evaluations import EVALS_FOLDER, kept_steps, runs_root
-from server.registry import CheckpointEntry, CheckpointNotFoundError, CheckpointRegistry
+from server.registry import BrokenCheckpointError, CheckpointEntry, CheckpointNotFoundError, CheckpointRegistry
 
 EVALUATION_ID = re.compile(r"^(?P<run>[A-Za-z0-9][A-Za-z0-9._+-]{0,127})@(?P<step>0|[1-9][0-9]{0,14})$")
 MAX_RUN_REGISTRIES = 32
@@ -122,12 +122,28 @@ class ExplorerRegistry(CheckpointRegistry):
 
     def front(self, checkpoint_id: str) -> tuple[CheckpointMeta, FrontFile]:
         split = self._split(checkpoint_id)
-        return super().front(checkpoint_id) if split is None else split[0].front(split[1])
+        if split is None:
+            return super().front(checkpoint_id)
+        try:
+            return split[0].front(split[1])
+        except BrokenCheckpointError as exc:
+            raise BrokenCheckpointError(_named(str(exc), split[1], checkpoint_id)) from None
 
     def load(self, checkpoint_id: str) -> Checkpoint:
         split = self._split(checkpoint_id)
-        return super().load(checkpoint_id) if split is None else split[0].load(split[1])
+        if split is None:
+            return super().load(checkpoint_id)
+        try:
+            return split[0].load(split[1])
+        except BrokenCheckpointError as exc:
+            raise BrokenCheckpointError(_named(str(exc), split[1], checkpoint_id)) from None
+
+
+def _named(message: str, step: str, checkpoint_id: str) -> str:
+    """A sub-registry's message, naming the kept evaluation by its id rather than its step folder."""
+    return message.replace(f"checkpoint {step!r}", f"kept evaluation {checkpoint_id!r}", 1)
 
 
 def _renamed(entry: CheckpointEntry, checkpoint_id: str) -> CheckpointEntry:
-    return CheckpointEntry(checkpoint_id, entry.meta, entry.front_size, entry.error)
+    error = None if entry.error is None else _named(entry.error, checkpoint_id.rsplit("@", 1)[1], checkpoint_id)
+    return CheckpointEntry(checkpoint_id, entry.meta, entry.front_size, error)

@@ -21,6 +21,7 @@ def test_thinning_keeps_the_first_and_the_last_and_spaces_the_rest_evenly() -> N
     assert steps_to_drop([100, 200, 300, 400, 500], 3) == [200, 400]
     assert steps_to_drop([100, 200, 300], 5) == []
     assert steps_to_drop([100, 200, 300], 1) == [100, 200]
+    assert steps_to_drop([100, 200, 300, 400, 500], 3, frozenset({200})) == [300, 400]  # the best stays
     # a long run thinned as it goes: what stays is spread over the whole run, not bunched at its end
     kept: list[int] = []
     for step in range(100, 10_100, 100):
@@ -77,3 +78,13 @@ def test_nothing_is_kept_when_off_or_for_a_run_id_that_is_not_a_folder_name(
     _train(tmp_path, run_id, keep_evaluations=limit, total_timesteps=300)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("checkpoint.json"))
     assert not (tmp_path.parent / "escape").exists()
+
+
+def test_a_keep_best_runs_result_is_never_thinned_and_is_its_checkpoint(tmp_path: Path) -> None:
+    store, _ = _train(tmp_path, "run-best", keep_evaluations=3, keep_best=True, total_timesteps=900)
+    kept_step = next(int(m.value) for m in store.metrics("run-best") if m.name == "eval/kept_step")
+    folder = evaluations_dir(store.path, "run-best")
+    assert kept_step in kept_steps(folder) and len(kept_steps(folder)) == 3
+    best = load_file(str(folder / str(kept_step) / WEIGHTS_FILE))
+    final = load_file(str(tmp_path / "checkpoint" / WEIGHTS_FILE))
+    assert all(np.array_equal(best[k], final[k]) for k in final)

@@ -96,6 +96,7 @@ def test_a_tampered_kept_evaluation_is_broken_and_a_symlink_out_is_refused(
     client = make_client(store_path=store)
     detail = client.get(f"/api/checkpoints/copied@{step}").json()
     assert detail["status"] == "broken" and "sha256" in detail["error"]
+    assert f"kept evaluation 'copied@{step}'" in detail["error"]
     assert str(tmp_path) not in detail["error"]  # no server path leaves
     body = {"desired_return": [-1.0, 1.0], "desired_horizon": 1}
     assert client.post(f"/api/checkpoints/copied@{step}/rollouts", json=body).status_code == 409
