@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 from server_helpers import CCDST, LANDER, AppFactory, Trained, strict_json
 
@@ -113,3 +114,30 @@ def test_lander_presets_and_limits(client: TestClient) -> None:
         ).status_code
         == 404
     )
+
+
+BUNDLED = sorted(p.name for p in (ROOT / "checkpoints").iterdir() if (p / "checkpoint.json").is_file())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUNDLED)
+def test_every_bundled_checkpoint_answers_with_evaluate_commands_runs(make_client: AppFactory, name: str) -> None:
+    client = make_client(checkpoints_dir=ROOT / "checkpoints")
+    checkpoint = load_checkpoint(ROOT / "checkpoints" / name)
+    point = min(checkpoint.front.points, key=lambda p: p.length)  # the shortest episode: a quick test
+    info = client.get(f"/api/checkpoints/{name}/reliability").json()
+    own = [{"objective": 0, "comparison": ">=", "threshold": point.achieved_return[0]}]
+    conditions = info["preset_conditions"] or own
+    body = {"desired_return": point.desired_return, "desired_horizon": int(point.desired_horizon), "runs": 2}
+    result = _post(client, name, {**body, "seed": 1, "conditions": conditions})
+    expected = evaluate_command(
+        checkpoint.policy,
+        checkpoint.make_env(),
+        np.array(point.desired_return, dtype=np.float32),
+        int(point.desired_horizon),
+        run_seeds(1, 2),
+    )
+    assert [run["achieved_return"] for run in result["runs"]] == expected.achieved_returns
+    assert result["identical"] == (expected.achieved_returns[0] == expected.achieved_returns[1])
+    if info["deterministic_env"]:
+        assert result["identical"]
