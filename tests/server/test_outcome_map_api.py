@@ -3,7 +3,11 @@ rollout of its command (run_episode), cached once complete, bad requests refused
 
 from __future__ import annotations
 
+import json
+import socket
 import threading
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,8 +18,12 @@ from server_helpers import CCDST, LANDER, AppFactory, Trained, strict_json
 from agent.checkpoint import load_checkpoint
 from agent.evaluation import objective_range, run_episode, worst_shortfalls
 from agent.outcome_map import MapCell
+from server.app import create_app
 from server.outcome_maps import MapCache
 from server.protocol import MAX_MAP_CELLS
+from server.settings import Settings
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def stream(client: TestClient, checkpoint: str, body: dict[str, Any]) -> list[dict[str, Any]]:
@@ -152,3 +160,36 @@ def test_the_pages_table_has_the_maps_request_and_messages() -> None:
     assert set(table["records"]["cell"]) >= {"index", "achieved_return", "shortfall"}
     assert table["request"]["columns"]["maximum"] == MAX_MAP_CELLS // 2
     assert Limits(max_horizon=1, max_rollout_steps=1, max_episodes=1).max_map_cells == MAX_MAP_CELLS
+
+
+def test_a_client_that_leaves_stops_the_map(tmp_path: Path) -> None:
+    """A 30 x 30 map of the bundled lander (episodes up to 1,000 steps, half a minute of rollouts)
+    frees its rollout slot within seconds of the client closing the stream, and is not cached."""
+    import httpx
+    import uvicorn
+
+    settings = Settings(checkpoints_dir=REPO / "checkpoints", frontend_dir=tmp_path / "none", baselines_dir=None)
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), log_config=None))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{listener.getsockname()[1]}"
+    try:
+        deadline = time.monotonic() + 30
+        while not server.started:
+            assert time.monotonic() < deadline and thread.is_alive(), "the server did not start"
+            time.sleep(0.02)
+        body = {"columns": 30, "rows": 30, "x_objective": 1, "y_objective": 2}
+        with httpx.stream("POST", f"{url}/api/checkpoints/lunar-lander/outcome-map", json=body, timeout=60) as response:
+            first = json.loads(next(response.iter_lines()))
+            assert first["type"] == "map" and first["cells"] == 900
+        left = time.monotonic()
+        while httpx.get(f"{url}/api/health", timeout=10).json()["rollouts"]["active"]:
+            assert time.monotonic() - left < 5, "the map still holds its slot 5 s after the client left"
+            time.sleep(0.05)
+        with httpx.stream("POST", f"{url}/api/checkpoints/lunar-lander/outcome-map", json=body, timeout=60) as again:
+            assert not json.loads(next(again.iter_lines()))["cached"]
+    finally:
+        server.should_exit = True
+        thread.join(30)
