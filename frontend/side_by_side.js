@@ -13,6 +13,9 @@ import { $, actionNames, banner, el, envName, fmt, renderHeader } from "./ui.js"
 const LANE_COLOURS = ["#4338ca", "#0d9488", "#db2777"];
 const LANE_NAMES = ["A", "B", "C"];
 const FRAMES_PER_LANE = 240; // frames asked for per episode (every n-th step), enough to look smooth
+// MuJoCo renders on the CPU here (EGL): 0.05-0.4 s a frame, so its episodes get fewer frames.
+const SLOW_RENDER = /^mo-(hopper|halfcheetah|swimmer|walker2d|ant|humanoid|reacher)/;
+const FRAMES_PER_SLOW_LANE = 60;
 const BUSY_RETRIES = 4;
 const CURSOR_INTERVAL_MS = 90;
 
@@ -67,16 +70,18 @@ async function selectCheckpoint(id, commands = []) {
   $("#back-to-explore").href = `/?checkpoint=${encodeURIComponent(id)}`;
   const wanted = commands.filter((c) => c.desired_return.length === front.objective_names.length);
   if (wanted.length < commands.length) banner.show("url", "warn", `Trade-offs need ${front.objective_names.length} desired-return values on this checkpoint; the others were left out.`);
-  const chosen = wanted.length >= 2 ? wanted : [...wanted, ...frontPicks(wanted.length)].slice(0, Math.max(2, wanted.length));
+  // A link with one trade-off (Explore's) gets front points beside it; one with none, three.
+  const chosen = wanted.length >= 2 ? wanted : [...wanted, ...frontPicks(wanted.length)];
   state.lanes = chosen.slice(0, MAX_TRADE_OFFS).map((command) => newLane(command));
   renderEditor();
 }
 
-/** Front points spread over the first objective (best, middle, worst of the non-dominated ones). */
+/** Front points spread over the first objective (best, worst, middle of the non-dominated ones,
+ * then dominated ones where the front has fewer than three). */
 function frontPicks(have) {
-  const points = state.front.points.filter((p) => !p.dominated);
-  const sorted = [...(points.length ? points : state.front.points)].sort((a, b) => b.achieved_return[0] - a.achieved_return[0]);
-  const picks = [sorted[0], sorted[sorted.length - 1], sorted[Math.floor(sorted.length / 2)]].filter(Boolean);
+  const byFirst = (points) => [...points].sort((a, b) => b.achieved_return[0] - a.achieved_return[0]);
+  const spread = (sorted) => [sorted[0], sorted[sorted.length - 1], sorted[Math.floor(sorted.length / 2)]].filter(Boolean);
+  const picks = [...spread(byFirst(state.front.points.filter((p) => !p.dominated))), ...spread(byFirst(state.front.points.filter((p) => p.dominated)))];
   const distinct = picks.filter((p, i) => picks.indexOf(p) === i);
   return distinct.slice(0, Math.max(0, MAX_TRADE_OFFS - have)).map(pointCommand);
 }
@@ -216,7 +221,7 @@ async function rollOut(lane) {
       desired_horizon: lane.command.desired_horizon,
       seed: lane.command.seed ?? 0,
       frames: true,
-      frame_every: Math.max(1, Math.ceil(expected / FRAMES_PER_LANE)),
+      frame_every: Math.max(1, Math.ceil(expected / (SLOW_RENDER.test(state.summary.env_id) ? FRAMES_PER_SLOW_LANE : FRAMES_PER_LANE))),
     });
     try {
       return await finished;

@@ -42,10 +42,13 @@ def records(checkpoint: Checkpoint, desired: list[float], horizon: int, seed: in
         env.close()
 
 
-def wait_until_played(page: Any, lanes: int) -> list[dict[str, Any]]:
+def wait_until_played(page: Any, lanes: int | None = None) -> list[dict[str, Any]]:
+    """Every lane's final return once all are played (`lanes` of them, or however many the page chose)."""
     page.wait_for_function(
-        "(n) => document.querySelectorAll('.sbs-lane[data-achieved]').length === n"
-        " && !document.getElementById('sbs-scrub').disabled",
+        "(n) => { const all = document.querySelectorAll('.sbs-lane').length;"
+        " return all >= 2 && (n === null || all === n)"
+        " && document.querySelectorAll('.sbs-lane[data-achieved]').length === all"
+        " && !document.getElementById('sbs-scrub').disabled; }",
         arg=lanes,
         timeout=60_000,
     )
@@ -154,7 +157,7 @@ def test_explore_opens_side_by_side_with_its_command(page: Any, server: Server) 
     page.wait_for_url("**/side_by_side.html?*")
     link = parse_qs(urlsplit(page.url).query)
     assert link["checkpoint"] == [CCDST] and parsed(link["t"][0]) == (desired, horizon, 2)
-    lanes = wait_until_played(page, 2)  # the typed command, and a front point beside it
+    lanes = wait_until_played(page)  # the typed command, and front points beside it
     env = checkpoint.make_env()
     achieved, _ = run_episode(checkpoint.policy, env, np.array(desired, dtype=np.float32), horizon, 2)
     assert lanes[0]["achieved"] == achieved.tolist()
