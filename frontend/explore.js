@@ -7,7 +7,7 @@ import { ERROR_TEXT, PROTOCOL, RolloutClient, defaultSocketUrl } from "./protoco
 import { EpisodeView } from "./episode.js";
 import { OutcomeMapPanel } from "./outcome_map.js";
 import { wireExports } from "./export.js";
-import { checkpointOptions, evaluationFact, keptEvaluations } from "./time_travel.js";
+import { checkpointOptions, evaluationFact, keptEvaluations, refreshPickerOnFocus } from "./time_travel.js";
 import { ReliabilityPanel } from "./reliability.js";
 import { sideBySideUrl } from "./trade_offs.js";
 import { $, banner, checkHealthNow, el, envBlurb, envName, fmt, fmtSigned, fmtSteps, objectiveHint, renderHeader, serverUnreachable } from "./ui.js";
@@ -57,6 +57,7 @@ async function main() {
   });
   wireForm();
   wireExports(() => ({ checkpoint: state.summary?.id, query: state.query, history: queries.entries }));
+  refreshPickerOnFocus($("#checkpoint-select"), () => state.checkpoints, (list) => (state.checkpoints = list));
   wireClient();
   queries.onRerun = (entry) => rerun(entry);
   queries.render();

@@ -60,3 +60,25 @@ export async function keptSteps(runId) {
     return new Set();
   }
 }
+
+/**
+ * Keep the picker's kept evaluations current: when it gets focus (at most every 3 s) the runs'
+ * evaluations are asked again, so one a live run kept after the page loaded can be picked at once.
+ * `entries()` / `setEntries(list)` read and replace the page's listing (checkpoints first).
+ */
+export function refreshPickerOnFocus(select, entries, setEntries) {
+  let last = -Infinity;
+  select.addEventListener("focus", async () => {
+    if (performance.now() - last < 3000) return;
+    last = performance.now();
+    const fresh = await keptEvaluations();
+    const current = entries();
+    const checkpoints = current.filter((entry) => entry.run_id === undefined);
+    const before = current.filter((entry) => entry.run_id !== undefined).map((entry) => entry.id).join(" ");
+    if (fresh.map((entry) => entry.id).join(" ") === before) return;
+    const value = select.value;
+    setEntries([...checkpoints, ...fresh]);
+    select.replaceChildren(...checkpointOptions(entries()));
+    select.value = value;
+  });
+}

@@ -71,11 +71,16 @@ def test_a_monitor_front_at_an_early_step_rolls_out_that_evaluations_network(
 
 
 class _PauseAfterFirstEvaluation(Callback):
-    """Holds the trainer after its first evaluation, so the run is live while the page looks."""
+    """Holds the trainer until the page is open, then after its first evaluation, so the run is
+    live while the page looks."""
 
     def __init__(self) -> None:
+        self.page_open = threading.Event()
         self.evaluated = threading.Event()
         self.resume = threading.Event()
+
+    def on_train_start(self, config: Any) -> None:
+        self.page_open.wait(timeout=120)
 
     def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
         if not self.evaluated.is_set():
@@ -93,12 +98,17 @@ def test_explore_picks_an_evaluation_a_live_run_kept_a_moment_ago(page: Any, ser
     thread = threading.Thread(target=trainer.train, daemon=True)
     thread.start()
     try:
+        # the page is open before the run has evaluated: the picker learns of the evaluation on focus
+        page.goto(f"/?checkpoint={CCDST}")
+        page.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+        pause.page_open.set()
         assert pause.evaluated.wait(timeout=60)
         [step] = kept_steps(evaluations_dir(server.store_path, run_id))
         assert store.get_run(run_id).status == "running"
         evaluation = f"{run_id}@{step}"
-        page.goto(f"/?checkpoint={CCDST}")
-        page.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+        assert page.locator(f'#checkpoint-select option[value="{evaluation}"]').count() == 0
+        page.focus("#checkpoint-select")
+        page.wait_for_selector(f'#checkpoint-select option[value="{evaluation}"]', state="attached")
         label = page.locator(f'#checkpoint-select option[value="{evaluation}"]').inner_text()
         assert label.startswith(f"run {run_id} @ step {step}")
         page.select_option("#checkpoint-select", evaluation)
@@ -111,6 +121,7 @@ def test_explore_picks_an_evaluation_a_live_run_kept_a_moment_ago(page: Any, ser
         shown = result(page)
         save_screenshot(page, screenshots / "time-travel-explore.png")
     finally:
+        pause.page_open.set()
         pause.resume.set()
         thread.join(timeout=120)
         trainer.close()
