@@ -85,8 +85,14 @@ def test_the_stochastic_car_cloud_and_counts_are_evaluate_commands(
     cloud = trace(page, "front-plot", "cloud")
     assert cloud is not None
     np.testing.assert_array_equal(np.array([cloud["x"], cloud["y"]]).T, expected)
-    page.locator("#reliability").scroll_into_view_if_needed()
+    # The screenshot shows what this view adds: the picker, the front with its cloud, the card.
+    page.evaluate(
+        """() => { for (const node of document.querySelectorAll('main.page > *')) {
+                     if (!node.matches('.picker-card, .explore-grid, #reliability') && !node.hidden) {
+                       node.hidden = true; node.dataset.shotHidden = "1"; } } }"""
+    )
     save_screenshot(page, screenshots / "reliability.png")
+    page.evaluate("() => { for (const node of document.querySelectorAll('[data-shot-hidden]')) node.hidden = false; }")
 
     # The share link carries the runs and the conditions and loads them back.
     link = parse_qs(urlsplit(page.url).query)
@@ -96,6 +102,26 @@ def test_the_stochastic_car_cloud_and_counts_are_evaluate_commands(
     reloaded = wait_for_runs(again)
     assert reloaded["returns"] == shown["returns"] and reloaded["counts"] == shown["counts"]
     again.close()
+
+
+def test_the_reliability_card_fits_a_phone(browser: Any, server: Server, car: Path, screenshots: Path) -> None:
+    point = load_checkpoint(car).front.points[1]
+    query = {
+        "checkpoint": CAR,
+        "return": ",".join(str(round(v, 3)) for v in point.desired_return),
+        "horizon": int(point.desired_horizon),
+        "seed": 0,
+        "speed": "max",
+        "runs": 10,
+    }
+    phone = browser.new_context(viewport={"width": 390, "height": 844}, base_url=server.url, device_scale_factor=2)
+    page = phone.new_page()
+    page.goto(f"/?{urlencode(query)}&cond=0>-80~fast")
+    wait_for_runs(page)
+    width = page.evaluate("() => document.documentElement.scrollWidth")
+    assert width <= 390, f"the page scrolls sideways at 390 px ({width} px wide)"
+    page.locator("#reliability").screenshot(path=screenshots / "reliability-mobile.png")
+    phone.close()
 
 
 def test_a_deterministic_lander_says_its_runs_are_one_episode(page: Any, server: Server) -> None:
