@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from server_helpers import CCDST, AppFactory, Trained, receive_until
+from server_helpers import CCDST, LANDER, AppFactory, Trained, receive_until
 
 from agent.checkpoint import WEIGHTS_FILE, load_checkpoint
 from agent.evaluation import run_episode
@@ -38,9 +38,12 @@ def test_a_runs_kept_evaluations_are_its_evaluations_with_their_fronts(client: A
     assert [e["id"] for e in everything if e["run_id"] == RUN] == [e["id"] for e in listing["evaluations"]]
 
 
-def test_rolling_out_a_kept_evaluation_runs_that_evaluations_network(client: Any, trained: Trained) -> None:
-    first = client.get(f"/api/runs/{RUN}/evaluations").json()["evaluations"][0]
-    kept = load_checkpoint(_evals_folder(trained.store_path) / str(first["step"]))
+@pytest.mark.parametrize("run_id", [RUN, f"{LANDER}-run"])  # 2 objectives, and the lander's 4
+def test_rolling_out_a_kept_evaluation_runs_that_evaluations_network(
+    client: Any, trained: Trained, run_id: str
+) -> None:
+    first = client.get(f"/api/runs/{run_id}/evaluations").json()["evaluations"][0]
+    kept = load_checkpoint(_evals_folder(trained.store_path, run_id) / str(first["step"]))
     env = kept.make_env()
     for point in kept.front.points[:3]:
         body = {"desired_return": point.desired_return, "desired_horizon": round(point.desired_horizon), "seed": 5}
