@@ -147,8 +147,15 @@ class MapJob:
     key: Hashable
     cache: MapCache
     loop: asyncio.AbstractEventLoop
+    time_limit: str = "the server's time limit"
     queue: asyncio.Queue[object] = field(default_factory=asyncio.Queue)
     stop: threading.Event = field(default_factory=threading.Event)
+    timed_out: bool = False
+
+    def time_out(self) -> None:
+        """The wall-clock limit passed: stop, and say so instead of caching a partial map."""
+        self.timed_out = True
+        self.stop.set()
 
     def _put(self, item: object) -> None:
         with suppress(RuntimeError):  # the loop has closed: nobody is reading any more
@@ -164,6 +171,8 @@ class MapJob:
                 self._put(cell)
             if len(cells) == self.grid.cells:
                 self.cache.put(self.key, cells)
+            elif self.timed_out:
+                self._put(TimeoutError(f"stopped after {len(cells)} of {self.grid.cells} cells: {self.time_limit}"))
         except Exception as exc:  # the environment or policy raised: the stream says so
             logger.exception("an outcome map of %s failed", self.checkpoint.meta.env.id)
             self._put(exc)

@@ -2,8 +2,9 @@
 
 The cells run in one rollout slot (bounded like every rollout: 429 when none is free), batched in
 lock-step through agent.rollout.rollout_batch, and arrive as their episodes end; a client that
-leaves stops the rollouts. Complete maps are cached per checkpoint weights and grid, so asking
-again (or sharing the link) answers at once. The messages are server/protocol.py's `map`,
+leaves stops the rollouts, and so does the wall-clock limit of every streamed rollout
+(`limits.max_rollout_seconds`, then a `map_error`). Complete maps are cached per checkpoint
+weights and grid, so asking again (or sharing the link) answers at once. The messages are server/protocol.py's `map`,
 `map_cells`, `map_done` and `map_error`.
 """
 
@@ -38,6 +39,7 @@ from server.routers.checkpoints import CheckpointId
 router = APIRouter(tags=["outcome map"])
 
 NDJSON = "application/x-ndjson"
+DISCONNECT_POLL = 0.25  # seconds
 
 
 def map_cache(app: FastAPI) -> MapCache:
@@ -85,14 +87,23 @@ async def _cached_lines(head: MapMessage, grid: MapGrid, cells: list[GridCell]) 
     yield _line(MapDoneMessage(cells=len(cells), seconds=0.0, cached=True))
 
 
-async def _live_lines(head: MapMessage, job: MapJob) -> AsyncIterator[str]:
-    """The map's lines as its cells arrive: whatever is queued goes out as one `map_cells`."""
+async def _live_lines(
+    head: MapMessage, job: MapJob, timer: asyncio.TimerHandle, request: Request
+) -> AsyncIterator[str]:
+    """The map's lines as its cells arrive: whatever is queued goes out as one `map_cells`. While
+    no cell ends (long episodes) the client is checked every `DISCONNECT_POLL` seconds: a send is
+    what would otherwise notice that it left."""
     started = time.perf_counter()
     finished = 0
     try:
         yield _line(head)
         while True:
-            batch = [await job.queue.get()]
+            try:
+                batch = [await asyncio.wait_for(job.queue.get(), DISCONNECT_POLL)]
+            except TimeoutError:
+                if await request.is_disconnected():
+                    return
+                continue
             while not job.queue.empty():
                 batch.append(job.queue.get_nowait())
             cells = [item for item in batch if isinstance(item, GridCell)]
@@ -107,6 +118,7 @@ async def _live_lines(head: MapMessage, job: MapJob) -> AsyncIterator[str]:
                 break
         yield _line(MapDoneMessage(cells=finished, seconds=time.perf_counter() - started, cached=False))
     finally:
+        timer.cancel()
         job.stop.set()  # the client left (or the map is complete): nothing more to roll out
 
 
@@ -158,6 +170,9 @@ async def outcome_map(
     headers = {"Cache-Control": "no-store", "X-Accel-Buffering": "no"}
     if cached is not None:
         return StreamingResponse(_cached_lines(head(True), grid, cached), media_type=NDJSON, headers=headers)
-    job = MapJob(checkpoint, grid, body.seed, settings.max_rollout_steps, key, cache, asyncio.get_running_loop())
+    loop = asyncio.get_running_loop()
+    limit = f"limits.max_rollout_seconds is {settings.max_rollout_seconds:g} s"
+    job = MapJob(checkpoint, grid, body.seed, settings.max_rollout_steps, key, cache, loop, limit)
     runner.submit(job.run)  # RolloutBusyError: 429
-    return StreamingResponse(_live_lines(head(False), job), media_type=NDJSON, headers=headers)
+    timer = loop.call_later(settings.max_rollout_seconds, job.time_out)
+    return StreamingResponse(_live_lines(head(False), job, timer, request), media_type=NDJSON, headers=headers)

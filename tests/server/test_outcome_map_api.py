@@ -193,3 +193,12 @@ def test_a_client_that_leaves_stops_the_map(tmp_path: Path) -> None:
     finally:
         server.should_exit = True
         thread.join(30)
+
+
+def test_a_map_past_the_wall_clock_limit_ends_with_an_error(make_client: AppFactory) -> None:
+    client = make_client(checkpoints_dir=REPO / "checkpoints", max_rollout_seconds=0.3)
+    lines = stream(client, "lunar-lander", {"columns": 30, "rows": 30})
+    assert lines[-1]["type"] == "map_error"
+    assert "max_rollout_seconds is 0.3 s" in lines[-1]["message"] and "of 900 cells" in lines[-1]["message"]
+    assert len(cells_of(lines)) < 900
+    assert not stream(client, "lunar-lander", {"columns": 2, "rows": 2})[0]["cached"]
