@@ -121,14 +121,14 @@ def test_every_bundled_checkpoint_exports_a_clip_and_a_report(make_client: Any, 
     point = checkpoint.front.points[0]
     command = {"desired_return": point.desired_return, "desired_horizon": round(point.desired_horizon)}
     # few small frames: MuJoCo renders in software here, a fraction of a second a frame
-    response = client.post(f"/api/checkpoints/{name}/clips", json={**command, "width": 64, "max_frames": 6})
+    response = client.post(f"/api/checkpoints/{name}/clips", json={**command, "width": 64, "max_frames": 3})
     assert response.status_code == 200, response.text
     env = checkpoint.make_env()
     achieved, length = run_episode(
         checkpoint.policy, env, np.array(point.desired_return), round(point.desired_horizon), 0
     )
     env.close()
-    stride = clip_stride(length, 6)
+    stride = clip_stride(length, 3)
     frames = iio.imread(response.content, extension=".gif", index=None)
     assert len(frames) == math.ceil(length / stride) + (1 if (length - 1) % stride else 0)
     assert int(response.headers["x-episode-length"]) == length
