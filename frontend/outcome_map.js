@@ -480,6 +480,7 @@ export class OutcomeMapPanel {
     const same = done.desired_horizon === proposal.command.desired_horizon && done.desired_return.every((v, k) => Math.abs(v - proposal.command.desired_return[k]) <= 1e-6 * Math.max(1, Math.abs(v)));
     if (!same) return;
     this.proposal = null;
+    $("#bounds-status").textContent = $("#bounds-status").textContent.replace("Playing it…", "Played in the episode below.");
     const names = this.context.front().names;
     const rows = [];
     this.bounds.forEach((b, k) => {

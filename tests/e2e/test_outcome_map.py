@@ -96,11 +96,13 @@ def test_the_ccdst_map_shows_each_commands_rollout_and_plays_it(page: Any, serve
     grid = heatmap(page)
     assert len(grid["x"]) == 10 and len(grid["y"]) == 10
     delivered = 0
+    cell_returns = []
     for row in range(10):
         for column in range(10):
             desired = np.array([grid["x"][column], grid["y"][row]], dtype=np.float32)
             horizon = int(re.search(r"in (\d+) steps", grid["text"][row][column])[1])  # type: ignore[index]
             achieved, _ = run_episode(checkpoint.policy, env, desired, horizon, seed=0, max_steps=MAX_STEPS)
+            cell_returns.append(achieved.tolist())
             shortfall = worst_shortfalls(desired, achieved, objective_range(front))[0]
             assert grid["z"][row][column] == pytest.approx(min(shortfall, 0.5), abs=1e-9)
             delivered += shortfall <= 0.05
@@ -129,6 +131,27 @@ def test_the_ccdst_map_shows_each_commands_rollout_and_plays_it(page: Any, serve
     wait_for_map(page)
     assert heatmap(page)["z"] == grid["z"]
     assert "from the cache" in page.locator("#map-status").inner_text()
+    # Bounds on the map: the cells that break them turn grey, and the front point or cell meeting
+    # them with the most room (its smallest margin, on the map's ranges, largest) is played.
+    bounds = {0: -4.0, 1: 3.0}
+    for k, low in bounds.items():
+        page.fill(f"#bound-min-{k}", str(low))
+        page.locator(f"#bound-min-{k}").dispatch_event("change")
+    breaks = [not all(c[k] >= low for k, low in bounds.items()) for c in cell_returns]
+    z = heatmap(page)["z"]
+    assert [z[i // 10][i % 10] < 0 for i in range(100)] == breaks
+    page.click("#bounds-button")
+    shown = result(page)
+    ranges = objective_range(front)
+    candidates = [p.achieved_return for p in checkpoint.front.points] + cell_returns
+    margins = [min((c[k] - low) / ranges[k] for k, low in bounds.items()) for c in candidates]
+    # CCDST is deterministic: the played episode achieves what the proposed candidate did.
+    played = shown["achieved_return"]
+    assert min((played[k] - low) / ranges[k] for k, low in bounds.items()) == pytest.approx(max(margins))
+    assert page.locator("#bounds-result").get_attribute("data-held") == "true"
+    page.locator("#bounds-reliability[data-runs='10']").wait_for()
+    assert page.locator("#bounds-reliability").get_attribute("data-held") == "10"  # no randomness to differ
+    save_screenshot_of(page, "#outcome-map", screenshots / "outcome-map-bounds.png")
 
 
 def save_screenshot_of(page: Any, selector: str, path: Path) -> None:
