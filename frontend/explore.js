@@ -586,7 +586,7 @@ export function shareUrl(checkpoint, command, speed = $("#speed")?.value) {
   params.set("seed", command.seed === null || command.seed === undefined ? "" : String(command.seed));
   if (speed && speed !== "auto") params.set("speed", speed);
   for (const [key, value] of reliability?.params(command) ?? []) params.append(key, value);
-  for (const [key, value] of outcomeMap?.params() ?? []) params.append(key, value);
+  for (const [key, value] of outcomeMap?.params(checkpoint) ?? []) params.append(key, value);
   return `${location.origin}${location.pathname}?${params}`;
 }
 

@@ -206,10 +206,12 @@ export class OutcomeMapPanel {
     window.history.replaceState(null, "", url);
   }
 
-  /** The share link's part: the map's settings (once drawn) and the bounds. */
-  params() {
+  /** The share link's part (for `checkpoint`, by default the one shown): the map's settings (once
+   * drawn) and the bounds. A link to another checkpoint gets none of them. */
+  params(checkpoint = this.context.front()?.id) {
     const out = [];
     const front = this.context.front();
+    if (!front || checkpoint !== front.id) return out;
     if (this.map && this.map.checkpoint === front?.id) {
       const { columns, x_objective: x, y_objective: y, held_point: held } = this.map.request;
       out.push(["map", String(columns)], ["map_x", String(x)], ["map_y", String(y)]);
@@ -356,6 +358,8 @@ export class OutcomeMapPanel {
       margin: narrow ? { l: 52, r: 8, t: 8, b: 110 } : { l: 64, r: 12, t: 12, b: 56 },
       xaxis: axis(`${names[xk]} asked`, { showgrid: false }), yaxis: axis(`${names[yk]} asked`, { showgrid: false }),
     });
+    node.setAttribute("role", "figure");
+    node.setAttribute("aria-label", `Outcome map: ${head.cells} commands, ${names[xk]} across and ${names[yk]} up, ${map.cells.size} played; each cell coloured by how far the policy fell short of it. Hover a cell for its numbers; click one to play it.`);
     node.dataset.cells = String(map.cells.size);
     node.dataset.total = String(head.cells);
     if (map.done) node.dataset.state = "done";
