@@ -3,8 +3,10 @@
 A PCN policy is greedy, so on a deterministic task every run of a command is the same episode. On a
 stochastic task (`mo-lunar-lander-continuous-v3`'s terrain and push, `mo-mountaincarcontinuous-v0`'s
 start, MuJoCo's reset noise) the seed changes the start, and one command gives a cloud of returns.
-`assess_command` rolls the command out once per seed through the one evaluator
-(`agent.evaluation.run_episode`, what `evaluate_command` runs per seed), checks each run against
+`assess_command` rolls the command out once per seed, the seeds' episodes in lock-step through
+`agent.rollout.rollout_batch` (one policy call per step for every run still going; each episode is
+exactly the one `agent.evaluation.run_episode`, and so `evaluate_command`, gives its seed, which
+the tests check), checks each run against
 the `Condition`s a person states ("landing > 0": lands; "time >= -150"), and counts how often each
 held ("lands: 7 of 10").
 
@@ -24,14 +26,17 @@ import gymnasium as gym
 import numpy as np
 
 import agent.envs as envs
-from agent.evaluation import run_episode
+from agent.command import Command
 from agent.model import ActingPolicy
 from agent.objectives import objective_names
+from agent.rollout import StepRecord, rollout_batch
 
 logger = logging.getLogger(__name__)
 
 MAX_RUNS = 100
 """Most runs of one command a reliability request may ask for."""
+BATCH_SIZE = 25
+"""Runs played in lock-step at a time (one environment each)."""
 
 Comparison = Literal[">", ">=", "<", "<="]
 Quantity = int | Literal["length"]
@@ -148,25 +153,40 @@ class Reliability:
 
 def iter_runs(
     policy: ActingPolicy,
-    env: gym.Env,
+    make_env: Callable[[], gym.Env],
     desired_return: np.ndarray,
     desired_horizon: float,
     seeds: Sequence[int | None],
     conditions: Sequence[Condition] = (),
     max_steps: int | None = None,
+    batch_size: int = BATCH_SIZE,
 ) -> Iterator[Run]:
-    """One `Run` per seed, as each finishes (stop early by closing the iterator)."""
+    """One `Run` per seed, in seed order, a batch of `batch_size` at a time played in lock-step on
+    environments from `make_env` (closed at the end; stop early by closing the iterator)."""
     for condition in conditions:
         condition.check(policy.reward_dim)
-    for seed in seeds:
-        achieved, length = run_episode(policy, env, desired_return, desired_horizon, seed, max_steps)
-        values = [float(x) for x in achieved]
-        yield Run(seed, values, length, [c.holds(values, length) for c in conditions])
+    command = Command.validated(desired_return, desired_horizon, policy.reward_dim)
+    envs: list[gym.Env] = []
+    try:
+        for start in range(0, len(seeds), batch_size):
+            batch = list(seeds[start : start + batch_size])
+            while len(envs) < len(batch):
+                envs.append(make_env())
+            last: dict[int, StepRecord] = {}
+            for records in rollout_batch(policy, envs[: len(batch)], [command] * len(batch), batch, max_steps):
+                last.update(records)
+            for i, seed in enumerate(batch):
+                values = [float(x) for x in last[i].accrued_return]
+                length = last[i].t + 1
+                yield Run(seed, values, length, [c.holds(values, length) for c in conditions])
+    finally:
+        for env in envs:
+            env.close()
 
 
 def assess_command(
     policy: ActingPolicy,
-    env: gym.Env,
+    make_env: Callable[[], gym.Env],
     env_id: str,
     desired_return: np.ndarray,
     desired_horizon: float,
@@ -187,7 +207,7 @@ def assess_command(
         deterministic_env=env_id in DETERMINISTIC_ENV_IDS,
     )
     seeds = run_seeds(first_seed, count)
-    result.runs.extend(iter_runs(policy, env, desired_return, desired_horizon, seeds, conditions, max_steps))
+    result.runs.extend(iter_runs(policy, make_env, desired_return, desired_horizon, seeds, conditions, max_steps))
     names = objective_names(env_id, policy.reward_dim)
     counts = zip(result.conditions, result.held_counts, strict=True)
     logger.debug("%d runs of %s: %s", count, result.desired_return, [f"{c.describe(names)} {n}" for c, n in counts])

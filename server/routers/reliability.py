@@ -1,7 +1,8 @@
 """Reliability: one command run N times over seeds, and how often stated conditions held.
 
-The runs go through `agent.reliability.assess_command` (the evaluator's `run_episode`, seed by
-seed) in a rollout slot of the server's pool, off the event loop and bounded like every rollout;
+The runs go through `agent.reliability.assess_command` (the seeds' episodes in lock-step, each the
+evaluator's `run_episode` for its seed) in a rollout slot of the server's pool, off the event loop
+and bounded like every rollout;
 a request asks for at most `limits.max_reliability_runs` runs, so one request holds its slot for a
 bounded time. The page asks in chunks (seeds seed, seed + 10, ...) to show progress.
 """
@@ -68,21 +69,17 @@ async def reliability_info(checkpoint_id: CheckpointId, registry: RegistryDep) -
 def _assess(
     checkpoint: Checkpoint, command: Command, request: ReliabilityRequest, conditions: list[Condition], max_steps: int
 ) -> Reliability:
-    env = checkpoint.make_env()
-    try:
-        return assess_command(
-            checkpoint.policy,
-            env,
-            checkpoint.env_id,
-            command.desired_return,
-            command.desired_horizon,
-            request.seed,
-            request.runs,
-            conditions,
-            max_steps=max_steps,
-        )
-    finally:
-        env.close()
+    return assess_command(
+        checkpoint.policy,
+        checkpoint.make_env,
+        checkpoint.env_id,
+        command.desired_return,
+        command.desired_horizon,
+        request.seed,
+        request.runs,
+        conditions,
+        max_steps=max_steps,
+    )
 
 
 def _run_out(run: Run) -> ReliabilityRun:

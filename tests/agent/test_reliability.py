@@ -5,13 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 from agent.checkpoint import load_checkpoint
 from agent.evaluation import evaluate_command
-from agent.reliability import MAX_RUNS, Condition, assess_command, preset_conditions, run_seeds
+from agent.reliability import MAX_RUNS, Condition, assess_command, iter_runs, preset_conditions, run_seeds
 
 ROOT = Path(__file__).resolve().parents[2]
 STOCHASTIC_CAR = ROOT / "checkpoints" / "mountain-car-stochastic"
@@ -23,7 +22,14 @@ def test_a_deterministic_task_gives_the_same_run_every_seed(ccdst_checkpoint: Pa
     env = checkpoint.make_env()
     desired = np.array(point.desired_return, dtype=np.float32)
     result = assess_command(
-        checkpoint.policy, env, checkpoint.env_id, desired, point.desired_horizon, 3, 4, [Condition(1, ">", 0.5)]
+        checkpoint.policy,
+        checkpoint.make_env,
+        checkpoint.env_id,
+        desired,
+        point.desired_horizon,
+        3,
+        4,
+        [Condition(1, ">", 0.5)],
     )
     evaluated = evaluate_command(checkpoint.policy, env, desired, point.desired_horizon, run_seeds(3, 4))
     assert [run.seed for run in result.runs] == [3, 4, 5, 6]
@@ -44,11 +50,19 @@ def test_a_stochastic_task_spreads_and_the_counts_are_the_runs_own() -> None:
     achieved = np.array(evaluated.achieved_returns)
     threshold = float(np.median(achieved[:, 0]))
     conditions = [Condition(0, ">=", threshold, "fast"), Condition("length", "<=", 999)]
-    result = assess_command(checkpoint.policy, env, checkpoint.env_id, desired, point.desired_horizon, 0, 8, conditions)
+    result = assess_command(
+        checkpoint.policy, checkpoint.make_env, checkpoint.env_id, desired, point.desired_horizon, 0, 8, conditions
+    )
     np.testing.assert_array_equal(result.achieved(), achieved)
     assert not result.identical and not result.deterministic_env  # the start position is drawn from the seed
     assert result.held_counts == [int(np.sum(achieved[:, 0] >= threshold)), 8]
     assert np.mean([run.length for run in result.runs]) == evaluated.length
+    # In lock-step batches of 3 (three batches, the last one short): the same runs, in seed order.
+    batched = list(
+        iter_runs(checkpoint.policy, checkpoint.make_env, desired, point.desired_horizon, seeds, batch_size=3)
+    )
+    assert [run.achieved_return for run in batched] == evaluated.achieved_returns
+    assert [run.seed for run in batched] == seeds
     assert all(run.held[1] for run in result.runs)
 
 
@@ -72,9 +86,9 @@ def test_conditions_compare_describe_and_refuse_what_they_cannot_check() -> None
 
 def test_the_run_count_and_the_objectives_are_bounded(ccdst_checkpoint: Path) -> None:
     checkpoint = load_checkpoint(ccdst_checkpoint)
-    env: gym.Env = checkpoint.make_env()
+    make_env = checkpoint.make_env
     desired = np.array([-3.0, 3.0], dtype=np.float32)
     with pytest.raises(ValueError, match=f"between 1 and {MAX_RUNS}"):
-        assess_command(checkpoint.policy, env, checkpoint.env_id, desired, 3, 0, MAX_RUNS + 1)
+        assess_command(checkpoint.policy, make_env, checkpoint.env_id, desired, 3, 0, MAX_RUNS + 1)
     with pytest.raises(ValueError, match="objective 2"):
-        assess_command(checkpoint.policy, env, checkpoint.env_id, desired, 3, 0, 2, [Condition(2, ">", 0.0)])
+        assess_command(checkpoint.policy, make_env, checkpoint.env_id, desired, 3, 0, 2, [Condition(2, ">", 0.0)])
