@@ -8,7 +8,7 @@
 import { ApiError, getJSON, postJSON } from "./api.js";
 import { $, el, fmt } from "./ui.js";
 
-const CHUNK = 10; // runs a request: progress every chunk, a rollout slot held briefly
+const CHUNK = 20; // runs a request (played in lock-step on the server): progress every chunk, a slot held briefly
 const DEFAULT_RUNS = 10;
 const COMPARISONS = [">", ">=", "<", "<="];
 const CLOUD_COLOUR = "rgba(13, 148, 136, 0.55)";
