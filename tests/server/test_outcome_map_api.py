@@ -202,3 +202,28 @@ def test_a_map_past_the_wall_clock_limit_ends_with_an_error(make_client: AppFact
     assert "max_rollout_seconds is 0.3 s" in lines[-1]["message"] and "of 900 cells" in lines[-1]["message"]
     assert len(cells_of(lines)) < 900
     assert not stream(client, "lunar-lander", {"columns": 2, "rows": 2})[0]["cached"]
+
+
+BUNDLED = sorted(p.name for p in (REPO / "checkpoints").iterdir() if (p / "checkpoint.json").is_file())
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_every_bundled_checkpoint_gets_a_map(make_client: AppFactory, name: str) -> None:
+    """A 2 x 2 map of each bundled checkpoint (2, 3 and 4 objectives; deterministic and not), each
+    cell the rollout of its command; the last front point holds the objectives off the axes."""
+    client = make_client(checkpoints_dir=REPO / "checkpoints")
+    checkpoint = load_checkpoint(REPO / "checkpoints" / name)
+    last = len(checkpoint.front.points) - 1
+    lines = stream(client, name, {"columns": 2, "rows": 2, "x_objective": 1, "y_objective": 0, "held_point": last})
+    assert lines[-1]["type"] == "map_done"
+    cells = cells_of(lines)
+    assert len(cells) == 4
+    held = checkpoint.front.points[last].desired_return
+    for cell in cells:
+        others = [v for k, v in enumerate(cell["desired_return"]) if k > 1]
+        assert others == pytest.approx(held[2:])
+    env = checkpoint.make_env()
+    for cell in cells:
+        desired = np.array(cell["desired_return"], dtype=np.float32)
+        achieved, length = run_episode(checkpoint.policy, env, desired, cell["desired_horizon"], seed=0, max_steps=5000)
+        assert cell["achieved_return"] == achieved.tolist() and cell["length"] == length
