@@ -145,3 +145,13 @@ def test_a_deterministic_lander_says_its_runs_are_one_episode(page: Any, server:
     assert [count[1:] for count in shown["counts"]] == [(lands, 3), (int(np.sum(expected[:, 0] > -100)), 3)]
     assert shown["counts"][0][0].startswith("lands (landing > 0)")
     assert "no randomness" in page.locator(".reliability-identical").inner_text()
+
+
+def test_the_card_with_results_has_no_serious_accessibility_violations(page: Any) -> None:
+    from test_accessibility import serious_violations
+
+    page.goto(f"/?checkpoint={LANDER}&runs=3")
+    page.wait_for_function("() => Number(document.getElementById('front-plots').dataset.frontPoints) > 0")
+    page.click("#reliability-button")
+    wait_for_runs(page)
+    assert serious_violations(page) == []

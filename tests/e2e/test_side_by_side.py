@@ -161,3 +161,11 @@ def test_explore_opens_side_by_side_with_its_command(page: Any, server: Server) 
     env = checkpoint.make_env()
     achieved, _ = run_episode(checkpoint.policy, env, np.array(desired, dtype=np.float32), horizon, 2)
     assert lanes[0]["achieved"] == achieved.tolist()
+
+
+def test_the_played_page_has_no_serious_accessibility_violations(page: Any) -> None:
+    from test_accessibility import serious_violations
+
+    page.goto(f"/side_by_side.html?checkpoint={CCDST}")
+    wait_until_played(page)
+    assert serious_violations(page) == []
