@@ -1,4 +1,5 @@
-"""The command-to-outcome map's grid and its lock-step rollouts (agent/outcome_map.py)."""
+"""The command-to-outcome map's grid and its lock-step rollouts (agent/outcome_map.py); named apart from
+tests/e2e/test_outcome_map.py, since tests/ has no packages and one basename would clash."""
 
 from __future__ import annotations
 
