@@ -193,11 +193,25 @@ function addLane() {
 
 // ----------------------------------------------------------------------------- rolling out
 function wireClient() {
-  client.on("step", (step) => current?.lane.steps.push(step));
-  client.on("frame", (frame) => current?.lane.frames.push({ t: frame.t, src: `data:${frame.mime};base64,${frame.data}` }));
+  client.on("step", (step) => {
+    current?.lane.steps.push(step);
+    if (current && step.t % 25 === 0) loadingStatus(current.lane, `Rolling out… step ${step.t + 1}`);
+  });
+  client.on("frame", (frame) => {
+    if (!current) return;
+    const src = `data:${frame.mime};base64,${frame.data}`;
+    current.lane.frames.push({ t: frame.t, src });
+    const figure = $(`.sbs-lane[data-lane="${state.lanes.indexOf(current.lane)}"]`);
+    if (figure) showFrame(figure, src); // the episode as it arrives, before the clock starts
+  });
   client.on("done", (done) => finishCurrent((c) => c.resolve(done)));
   client.on("error", (error) => finishCurrent((c) => c.reject(error)));
   client.on("lost", () => finishCurrent((c) => c.reject({ code: "lost", message: "The connection to the server dropped." })));
+}
+
+function loadingStatus(lane, text) {
+  const status = $(`.sbs-lane[data-lane="${state.lanes.indexOf(lane)}"] .lane-status`);
+  if (status) status.textContent = text;
 }
 
 function finishCurrent(settle) {
