@@ -19,7 +19,9 @@ With `--whole-process` each run is instead a fresh process timed from start to e
 environment set-up, the final evaluation and writing the result included: `pcn train` itself (with the
 hyperparameters above as flags, `--no-store`, the checkpoint written to a temporary folder) against a
 child of this script that runs morl-baselines' PCN as shipped. The two alternate run by run (ours,
-theirs, ours, ...), so a change in the machine's load falls on both:
+theirs, ours, ...), so a change in the machine's load falls on both, and each is reported by wall
+time and by CPU time (the process's own user and system time, which other jobs on a shared machine
+do not inflate):
 
     .venv/bin/python bench/train_throughput.py --whole-process --steps 100000 --repeats 3
 """
@@ -31,6 +33,7 @@ import contextlib
 import io
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -166,28 +169,43 @@ def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:
     return [str(pcn), "train", *[f"--{k}={v}" for k, v in flags.items()], "--no-store", "--no-progress"]
 
 
-def timed_process(argv: list[str]) -> float:
-    """Wall seconds from starting `argv` to its exit (it must succeed)."""
+def timed_process(argv: list[str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds) of running `argv` from start to exit (it must succeed). The CPU
+    time (user + system of the child) is what the process itself spent: on a machine shared with
+    other jobs the wall time also counts the time other processes held the cores."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    return time.perf_counter() - start
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def whole_processes(steps: int, repeats: int) -> dict[str, float]:
-    ours: list[float] = []
-    theirs: list[float] = []
+    runs: dict[str, list[tuple[float, float]]] = {"ours": [], "morl_baselines": []}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(repeats):
-            ours.append(steps / timed_process(pcn_train_argv(steps, seed, Path(tmp) / f"ck{seed}")))
+            runs["ours"].append(timed_process(pcn_train_argv(steps, seed, Path(tmp) / f"ck{seed}")))
             child = [sys.executable, __file__, "--child-morl", "--steps", str(steps), "--seed", str(seed)]
-            theirs.append(steps / timed_process(child))
-            print(f"seed {seed}: pcn train {ours[-1]:.0f} steps/s, morl-baselines PCN {theirs[-1]:.0f} steps/s")
-    figures = {"ours": statistics.median(ours), "morl_baselines": statistics.median(theirs)}
-    figures["ours_vs_morl_baselines"] = figures["ours"] / figures["morl_baselines"]
-    print(f"pcn train (whole process)                median {figures['ours']:9.0f} steps/s")
-    print(f"morl-baselines PCN (whole process)       median {figures['morl_baselines']:9.0f} steps/s")
-    print(f"ratio pcn-explorer / morl-baselines (whole processes): {figures['ours_vs_morl_baselines']:.1f}x")
+            runs["morl_baselines"].append(timed_process(child))
+            (ours_wall, ours_cpu), (theirs_wall, theirs_cpu) = runs["ours"][-1], runs["morl_baselines"][-1]
+            print(
+                f"seed {seed}: pcn train {ours_wall:.1f} s wall, {ours_cpu:.1f} s CPU; "
+                f"morl-baselines PCN {theirs_wall:.1f} s wall, {theirs_cpu:.1f} s CPU",
+                flush=True,
+            )
+    figures: dict[str, float] = {}
+    for name, timings in runs.items():
+        figures[f"{name}_wall"] = steps / statistics.median(wall for wall, _ in timings)
+        figures[f"{name}_cpu"] = steps / statistics.median(cpu for _, cpu in timings)
+    for kind in ("wall", "cpu"):
+        figures[f"ours_vs_morl_baselines_{kind}"] = figures[f"ours_{kind}"] / figures[f"morl_baselines_{kind}"]
+        print(
+            f"{kind:>4}: pcn train {figures[f'ours_{kind}']:.0f} steps/s, morl-baselines PCN "
+            f"{figures[f'morl_baselines_{kind}']:.0f} steps/s (medians), "
+            f"ratio {figures[f'ours_vs_morl_baselines_{kind}']:.1f}x"
+        )
     return figures
 
 
