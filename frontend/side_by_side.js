@@ -422,8 +422,11 @@ function drawCharts() {
     state.lanes.map((lane, i) => ({ type: "scatter", mode: "lines", name: LANE_NAMES[i], x: lane.steps.map((s) => s.t + 1), y: lane.steps.map((s) => s.action[k]), line: { color: LANE_COLOURS[i], width: 2, shape: "hv" }, hovertemplate: `${LANE_NAMES[i]}: %{y:.3~f}<extra></extra>` })),
   { narrow });
   charts = { returns, actions, lastCursor: 0 };
-  draw($("#sbs-returns"), returns, { displayModeBar: false });
-  draw($("#sbs-actions"), actions, { displayModeBar: false });
+  // The box is as tall as the figure, so Plotly's own resizing (responsive) keeps that height.
+  for (const [id, figure] of [["#sbs-returns", returns], ["#sbs-actions", actions]]) {
+    $(id).style.height = `${figure.layout.height}px`;
+    draw($(id), figure, { displayModeBar: false });
+  }
 }
 
 function cursorShapes(grid, x) {
@@ -534,6 +537,16 @@ function wireControls() {
   $("#sbs-copy").addEventListener("click", copyLink);
   $("#sbs-lanes-edit").addEventListener("change", (event) => {
     if (event.target.matches("input")) updateUrl();
+  });
+  // A phone turned (or a window narrowed) past 640 px: the charts' panels go one a row, or two.
+  let narrow = null;
+  window.addEventListener("resize", () => {
+    const now = $("#sbs-returns").clientWidth < 640;
+    if (narrow === null) narrow = now;
+    if (now === narrow || !state.loaded) return;
+    narrow = now;
+    drawCharts();
+    moveCursor(true);
   });
   window.addEventListener("keydown", (event) => {
     if (event.key !== " " || event.target.closest("input, select, button, textarea") || !state.loaded) return;

@@ -104,7 +104,7 @@ def test_two_ccdst_trade_offs_end_where_run_episode_does_and_the_link_returns(pa
 
 
 def test_three_bundled_lander_trade_offs_with_video_at_desktop_and_phone_width(
-    page: Any, browser: Any, server: Server, screenshots: Path
+    page: Any, server: Server, screenshots: Path
 ) -> None:
     # The bundled lander (picked up live by the server): two landings and a crash.
     target = server.checkpoints_dir / BUNDLED_LANDER
@@ -132,14 +132,14 @@ def test_three_bundled_lander_trade_offs_with_video_at_desktop_and_phone_width(
     scrub_to(page, longest // 2)
     save_screenshot(page, screenshots / "side-by-side.png")
 
-    phone = browser.new_context(viewport={"width": 390, "height": 844}, base_url=server.url, device_scale_factor=2)
-    small = phone.new_page()
-    small.goto(page.url)
-    assert wait_until_played(small, 3) == lanes
-    width = small.evaluate("() => document.documentElement.scrollWidth")
+    # The same page on a phone's width (no second round of rollouts): nothing scrolls sideways.
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_function("() => document.getElementById('sbs-returns').clientWidth < 640")
+    page.wait_for_timeout(300)
+    width = page.evaluate("() => document.documentElement.scrollWidth")
     assert width <= 390, f"the page scrolls sideways at 390 px ({width} px wide)"
-    save_screenshot(small, screenshots / "side-by-side-mobile.png")
-    phone.close()
+    assert wait_until_played(page, 3) == lanes
+    save_screenshot(page, screenshots / "side-by-side-mobile.png")
 
 
 def test_explore_opens_side_by_side_with_its_command(page: Any, server: Server) -> None:
