@@ -33,7 +33,7 @@ import numpy as np
 from agent.checkpoint import FrontPoint
 from agent.metrics import indicators
 from agent.model import ActingPolicy
-from agent.rollout import rollout
+from agent.rollout import rollout, rollout_batch, validate_command
 
 Command = tuple[np.ndarray, float]
 """A desired return vector and a desired horizon."""
@@ -59,6 +59,46 @@ def run_episode(
     return np.asarray(accrued, dtype=np.float64), length
 
 
+def run_episodes(
+    policy: ActingPolicy,
+    envs: Sequence[gym.Env],
+    jobs: Sequence[tuple[np.ndarray, float, int | None]],
+    max_steps: int | None = None,
+) -> list[tuple[np.ndarray, int]]:
+    """`run_episode` for each (desired return, desired horizon, seed) job, up to `len(envs)` of them at
+    a time in lock-step through `rollout_batch` (one policy call per step for the episodes still
+    running). Each result is exactly what `run_episode` gives the job on one of the environments."""
+    if not envs:
+        raise ValueError("run_episodes needs at least one environment")
+    commands = [validate_command(desired, horizon, policy.reward_dim) for desired, horizon, _ in jobs]
+    results: list[tuple[np.ndarray, int]] = []
+    for start in range(0, len(jobs), len(envs)):
+        chunk = range(start, min(start + len(envs), len(jobs)))
+        finished: dict[int, tuple[np.ndarray, int]] = {}
+        batch = rollout_batch(
+            policy, envs[: len(chunk)], [commands[j] for j in chunk], [jobs[j][2] for j in chunk], max_steps
+        )
+        for records in batch:
+            for i, record in records:
+                if record.done:
+                    finished[i] = (np.asarray(record.accrued_return, dtype=np.float64), record.t + 1)
+        results += [finished[i] for i in range(len(chunk))]
+    return results
+
+
+def _front_point(
+    desired_return: np.ndarray, desired_horizon: float, episodes: list[tuple[np.ndarray, int]]
+) -> FrontPoint:
+    achieved = [[float(x) for x in achieved] for achieved, _ in episodes]
+    return FrontPoint(
+        desired_return=[float(x) for x in desired_return],
+        desired_horizon=float(desired_horizon),
+        achieved_returns=achieved,
+        achieved_return=[float(x) for x in np.mean(achieved, axis=0)],
+        length=float(np.mean([length for _, length in episodes])),
+    )
+
+
 def evaluate_command(
     policy: ActingPolicy,
     env: gym.Env,
@@ -71,28 +111,37 @@ def evaluate_command(
     if not seeds:
         raise ValueError("evaluate_command needs at least one seed")
     episodes = [run_episode(policy, env, desired_return, desired_horizon, seed, max_steps) for seed in seeds]
-    achieved = [[float(x) for x in achieved] for achieved, _ in episodes]
-    return FrontPoint(
-        desired_return=[float(x) for x in desired_return],
-        desired_horizon=float(desired_horizon),
-        achieved_returns=achieved,
-        achieved_return=[float(x) for x in np.mean(achieved, axis=0)],
-        length=float(np.mean([length for _, length in episodes])),
-    )
+    return _front_point(desired_return, desired_horizon, episodes)
 
 
 def evaluate_commands(
     policy: ActingPolicy,
-    env: gym.Env,
+    env: gym.Env | Sequence[gym.Env],
     commands: Sequence[Command],
     seeds: Sequence[Sequence[int | None]] | Sequence[int | None],
     max_steps: int | None = None,
 ) -> list[FrontPoint]:
     """One `FrontPoint` per command. `seeds` is either one list of seeds used for every command
-    (`[0]`: one rollout from seed 0 each, as `pcn compare` does) or one list per command."""
+    (`[0]`: one rollout from seed 0 each, as `pcn compare` does) or one list per command. Given
+    several environments, the rollouts run that many at a time in lock-step (`run_episodes`), with
+    the same results as one after the other on one."""
     per_command = _seeds_per_command(seeds, len(commands))
+    if isinstance(env, gym.Env):
+        return [
+            evaluate_command(policy, env, desired_return, desired_horizon, command_seeds, max_steps)
+            for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)
+        ]
+    for command_seeds in per_command:
+        if not command_seeds:
+            raise ValueError("evaluate_command needs at least one seed")
+    jobs = [
+        (desired_return, desired_horizon, seed)
+        for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)
+        for seed in command_seeds
+    ]
+    episodes = iter(run_episodes(policy, env, jobs, max_steps))
     return [
-        evaluate_command(policy, env, desired_return, desired_horizon, command_seeds, max_steps)
+        _front_point(desired_return, desired_horizon, [next(episodes) for _ in command_seeds])
         for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)
     ]
 

@@ -384,10 +384,12 @@ class PCNTrainer:
         return is non-dominated among all achieved returns (and new) join the front.
         """
         commands = self.evaluation_commands()
-        points = evaluate_commands(self.policy, self.eval_env, commands, self._evaluation_seeds(len(commands)))
+        # The collection environments are idle between iterations: the rollouts run as many at a time
+        # in lock-step (one forward pass per step), with the results of one after the other.
+        points = evaluate_commands(self.policy, self.envs, commands, self._evaluation_seeds(len(commands)))
         sampled_commands = self.sampled_commands(commands)
         sampled = evaluate_commands(
-            self.policy, self.eval_env, sampled_commands, self._evaluation_seeds(len(sampled_commands))
+            self.policy, self.envs, sampled_commands, self._evaluation_seeds(len(sampled_commands))
         )
         spent = int(sum(p.length for p in points + sampled))
         if sampled:

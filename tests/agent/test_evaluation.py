@@ -91,3 +91,28 @@ def test_weight_conditioned_results_get_no_fidelity() -> None:
     assert "fidelity" not in metrics and metrics["hypervolume"] == pytest.approx(6.0)
     with pytest.raises(ValueError, match="reference point"):
         Scorer.for_env("no-such-env-v0")
+
+
+def test_several_environments_give_the_rollouts_of_one_after_the_other() -> None:
+    """evaluate_commands on a list of environments runs the rollouts in lock-step, a chunk of
+    len(envs) at a time, and gets exactly what one environment gets one after the other: on the
+    stochastic mountain car (the seed moves the start), more jobs than environments, several seeds
+    per command, a real trained-for-a-moment network."""
+    from agent.config import preset_config
+    from agent.pcn import PCNTrainer
+
+    trainer = PCNTrainer(
+        preset_config("mo-mountaincarcontinuous-v0", total_timesteps=0, num_er_episodes=2, num_step_episodes=3)
+    )
+    trainer.collect(2, commands=None)
+    for _ in range(5):
+        trainer.update()
+    commands = [(np.array([-40.0, -5.0]), 40.0), (np.array([-80.0, -2.0]), 80.0), (np.array([-10.0, -1.0]), 10.0)]
+    seeds = [[1, 2], [3], [4, 5, 6]]  # 6 episodes on 3 environments: two chunks
+    one_env = evaluate_commands(trainer.policy, trainer.eval_env, commands, seeds, max_steps=120)
+    several = evaluate_commands(trainer.policy, trainer.envs, commands, seeds, max_steps=120)
+    assert [p.achieved_returns for p in several] == [p.achieved_returns for p in one_env]
+    assert [p.length for p in several] == [p.length for p in one_env]
+    # the seeds matter here, so equal results are not a coincidence of a deterministic task
+    assert len({tuple(r) for p in one_env for r in p.achieved_returns}) > 1
+    trainer.close()
