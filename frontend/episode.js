@@ -41,6 +41,9 @@ export class EpisodeView {
     this.cursor = null;
     this.markedStep = false;
     this.markedFrame = false;
+    this.markedFrameReceived = false;
+    this.pendingFrame = null;
+    this.shownT = null;
     this.stepPainted = false;
     this.framePainted = false;
     this.firstPaintDone = false;
@@ -94,8 +97,31 @@ export class EpisodeView {
   }
 
   frame(message) {
-    this.frames.push({ t: message.t, src: `data:${message.mime};base64,${message.data}`, width: message.width, height: message.height });
-    if (this.live) this.pendingFrame = this.frames[this.frames.length - 1];
+    const frame = { t: message.t, src: `data:${message.mime};base64,${message.data}`, width: message.width, height: message.height };
+    this.frames.push(frame);
+    if (!this.live) return;
+    if (!this.markedFrameReceived) {
+      this.markedFrameReceived = true;
+      performance.mark("pcn:first-frame-received");
+    }
+    if (this.markedFrame) {
+      frame.decoded = true; // later frames replace a shown one: decoded as they are painted
+    } else {
+      // Until one is on screen, frames are decoded as they arrive, off the page, and join it
+      // decoded: the first is painted in the first animation frame after its decode, not decoded
+      // in one and painted in the next (and never shown half-loaded).
+      const image = new Image();
+      image.src = frame.src;
+      const ready = () => {
+        frame.decoded = true;
+        this.schedule();
+      };
+      image.decode().then(() => {
+        frame.image = image;
+        ready();
+      }, ready); // shown anyway: the <img> reports what is wrong with it
+    }
+    this.pendingFrame = frame;
     this.schedule();
   }
 
@@ -128,9 +154,14 @@ export class EpisodeView {
     this.rendering = true;
     requestAnimationFrame(() => {
       this.rendering = false;
-      if (this.pendingFrame) {
-        this.showFrame(this.pendingFrame);
-        this.pendingFrame = null;
+      // The newest frame that can be painted now (before the first is shown, the newest decoded).
+      const ready = this.pendingFrame?.decoded ? this.pendingFrame : this.pendingFrame && this.frames.findLast((f) => f.decoded && f.t > (this.shownT ?? -1));
+      if (ready) {
+        this.inAnimationFrame = true;
+        this.showFrame(ready);
+        this.inAnimationFrame = false;
+        if (ready === this.pendingFrame) this.pendingFrame = null;
+        this.shownT = ready.t;
       }
       this.renderScoreboard(this.steps.length - 1);
       if (this.steps.length && !this.markedStep) {
@@ -248,7 +279,7 @@ export class EpisodeView {
   }
 
   showFrame(frame, placeholder = "The video appears here") {
-    const image = $("#frame");
+    let image = $("#frame");
     const box = $("#frame-placeholder");
     if (!frame) {
       image.hidden = true;
@@ -257,22 +288,27 @@ export class EpisodeView {
       box.textContent = $("#video")?.checked === false && this.live ? "Video is off for this episode" : placeholder;
       return;
     }
-    if (image.getAttribute("src") !== frame.src) {
+    if (frame.image) {
+      // The first frame, decoded off the page (see frame()): the element itself joins the page.
+      frame.image.id = image.id;
+      frame.image.alt = image.alt;
+      image.replaceWith(frame.image);
+      [image, frame.image] = [frame.image, null];
+    } else if (image.getAttribute("src") !== frame.src) {
       image.src = frame.src;
-      if (!this.markedFrame) {
-        this.markedFrame = true;
-        image.decode().then(
-          () =>
-            requestAnimationFrame(() =>
-              afterPaint(() => {
-                performance.mark("pcn:first-frame");
-                this.framePainted = true;
-                this.maybeFirstPaint();
-              }),
-            ),
-          () => this.maybeFirstPaint(),
-        );
-      }
+    }
+    if (!this.markedFrame) {
+      // Measured in bench/frontend_latency.py: from the click to the first frame on screen. In
+      // schedule()'s animation frame it is painted with that frame; anywhere else, with the next.
+      this.markedFrame = true;
+      const painted = () =>
+        afterPaint(() => {
+          performance.mark("pcn:first-frame");
+          this.framePainted = true;
+          this.maybeFirstPaint();
+        });
+      if (this.inAnimationFrame) painted();
+      else requestAnimationFrame(painted);
     }
     image.dataset.t = String(frame.t);
     image.hidden = false;

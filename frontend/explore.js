@@ -295,7 +295,12 @@ function wireFrontClicks(node, dims) {
 
 function onFrontClick(event, node, dims) {
   // A tap has no "mouse leaves": without this the tooltip stays over the plot after it.
-  if (event.event?.pointerType !== "mouse" || matchMedia("(hover: none)").matches) setTimeout(() => Plotly.Fx.unhover(node), 0);
+  // (Plotly hands over the mouseup, a MouseEvent without pointerType: Chrome says by
+  // sourceCapabilities whether touch made it. A mouse click keeps its tooltip, and spares the page
+  // a redraw between the click and the first step.)
+  const pointer = event.event;
+  const touch = pointer?.pointerType ? pointer.pointerType !== "mouse" : pointer?.sourceCapabilities?.firesTouchEvents !== false;
+  if (touch || matchMedia("(hover: none)").matches) setTimeout(() => Plotly.Fx.unhover(node), 0);
   // The pointer event's own time, so the latency measured includes Plotly's click handling.
   performance.clearMarks();
   performance.mark("pcn:click", event.event?.timeStamp ? { startTime: event.event.timeStamp } : undefined);

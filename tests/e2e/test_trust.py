@@ -516,6 +516,52 @@ def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_
 
 
 # ----------------------------------------------------------------------------- 9. pace
+# What the page shows at the moment it marks the first step and the first frame painted (the marks
+# bench/frontend_latency.py times): recorded by a PerformanceObserver as each mark is made.
+FIRST_PAINT_PROBE = """
+window.firstPaints = [];
+new PerformanceObserver((list) => {
+  for (const entry of list.getEntries()) {
+    if (entry.name !== 'pcn:first-step' && entry.name !== 'pcn:first-frame') continue;
+    const frame = document.getElementById('frame');
+    window.firstPaints.push({
+      name: entry.name,
+      lastStep: document.getElementById('last-step').textContent,
+      frameShown: !frame.hidden && frame.complete && frame.naturalWidth > 0,
+      frameT: frame.hidden ? null : frame.dataset.t,
+      received: performance.getEntriesByName(entry.name + '-received').length,
+    });
+  }
+}).observe({ entryTypes: ['mark'] });
+"""
+
+
+def steps_shown(last_step: str) -> int:
+    """How many steps the page shows taken ("Step 3: reward ..." says 3)."""
+    return int(last_step.split(":")[0].removeprefix("Step "))
+
+
+def test_the_first_step_and_first_frame_arrive_and_are_painted(page: Any, server: Server) -> None:
+    page.add_init_script(FIRST_PAINT_PROBE)
+    points = server.get(f"/api/checkpoints/{LANDER}/front")["points"]
+    open_explore(page, f"?checkpoint={LANDER}")
+    assert page.locator("#video").is_checked()
+    page.locator("#points-details summary").click()
+    for index in (0, 1):  # the second episode must not start on the first one's last frame
+        page.evaluate("() => { window.firstPaints = []; performance.clearMarks(); }")
+        page.locator(f'button[aria-label="Run point {index + 1}"]').click()
+        page.wait_for_function("() => window.firstPaints.length === 2", timeout=30_000)
+        marks = {paint["name"]: paint for paint in page.evaluate("() => window.firstPaints")}
+        step, frame = marks["pcn:first-step"], marks["pcn:first-frame"]
+        assert step["received"] == 1 and frame["received"] == 1  # each arrived before it was painted
+        assert step["lastStep"].startswith("Step 1:")  # the first step is on screen
+        # A decoded image of this episode: rendered after a step already on screen (the previous
+        # episode's last frame would be of a later step than this episode has taken).
+        assert frame["frameShown"] and int(frame["frameT"]) < steps_shown(frame["lastStep"])
+        assert step["frameT"] is None or int(step["frameT"]) < steps_shown(step["lastStep"])
+        assert result(page)["length"] == points[index]["length"]
+
+
 def test_easy_to_follow_paces_by_the_episode_the_dot_will_run(page: Any, server: Server) -> None:
     api = server.get(f"/api/checkpoints/{CCDST}/front")
     points = api["points"]
