@@ -353,7 +353,7 @@ export function scatterMatrix(front, { query = null, uirevision } = {}) {
 
 // ----------------------------------------------------------------------------- the episode
 /** Axis domains of a rows × cols grid of subplots, with titles as annotations above each. */
-function grid(count, cols, { gapX = 0.08, gapY = 0.16 } = {}) {
+export function grid(count, cols, { gapX = 0.08, gapY = 0.16 } = {}) {
   const rows = Math.ceil(count / cols);
   const width = (1 - gapX * (cols - 1)) / cols;
   const height = (1 - gapY * (rows - 1)) / rows;

@@ -5,7 +5,7 @@
 // (checkpoint, trade-offs, the paused step) is in the URL (frontend/trade_offs.js).
 
 import { ApiError, getJSON, paths, token } from "./api.js";
-import { axis, baseLayout, COLORS, draw } from "./plots.js";
+import { axis, baseLayout, COLORS, draw, grid } from "./plots.js";
 import { ERROR_TEXT, RolloutClient, defaultSocketUrl } from "./protocol.js";
 import { MAX_TRADE_OFFS, decodeTradeOff, sideBySideUrl } from "./trade_offs.js";
 import { $, actionNames, banner, el, envName, fmt, renderHeader } from "./ui.js";
@@ -377,24 +377,13 @@ function frameAt(frames, index) {
 }
 
 // ----------------------------------------------------------------------------- the charts
-function cells(count, cols, gapX = 0.08, gapY = 0.2) {
-  const rows = Math.ceil(count / cols);
-  const width = (1 - gapX * (cols - 1)) / cols;
-  const height = (1 - gapY * (rows - 1)) / rows;
-  return Array.from({ length: count }, (_, k) => {
-    const r = Math.floor(k / cols);
-    const c = k % cols;
-    return { suffix: k === 0 ? "" : String(k + 1), x: [c * (width + gapX), c * (width + gapX) + width], y: [1 - r * (height + gapY) - height, 1 - r * (height + gapY)] };
-  });
-}
-
 function panels(titles, series, { narrow }) {
   const cols = narrow || titles.length === 1 ? 1 : 2;
-  const grid = cells(titles.length, cols);
+  const cells = grid(titles.length, cols, { gapY: 0.2 });
   const data = [];
   const layout = baseLayout({ showlegend: true, hovermode: "x unified", margin: { l: 52, r: 14, t: 54, b: 40 }, annotations: [], legend: { orientation: "h", x: 0, y: 1.0, yanchor: "bottom", yref: "container", font: { size: 12 } } });
   titles.forEach((title, k) => {
-    const { suffix, x, y } = grid[k];
+    const { suffix, x, y } = cells[k];
     for (const trace of series(k)) data.push({ ...trace, xaxis: `x${suffix}`, yaxis: `y${suffix}`, showlegend: k === 0 && trace.showlegend !== false });
     const bottom = k >= titles.length - cols;
     layout[`xaxis${suffix}`] = axis(bottom ? "step" : "", { domain: x, anchor: `y${suffix}`, range: [0, Math.max(state.length, 1)], title: { text: bottom ? "step" : "", standoff: 4 } });
@@ -402,7 +391,7 @@ function panels(titles, series, { narrow }) {
     layout.annotations.push({ text: `<b>${title}</b>`, showarrow: false, xref: "paper", yref: "paper", x: x[0], y: y[1], xanchor: "left", yanchor: "bottom", yshift: 2, font: { size: 12 } });
   });
   layout.height = Math.ceil(titles.length / cols) * (narrow ? 190 : 220) + 90;
-  return { data, layout, grid };
+  return { data, layout, grid: cells };
 }
 
 let charts = null;

@@ -122,10 +122,8 @@ def browser() -> Iterator[Any]:
         browser.close()
 
 
-@pytest.fixture
-def page(browser: Any, server: Server) -> Iterator[Any]:
-    """A fresh page (own storage) at desktop size (1400 px); fails the test on any console error."""
-    context = browser.new_context(viewport={"width": 1400, "height": 900}, base_url=server.url)
+def _checked_page(context: Any) -> Iterator[Any]:
+    """A page of `context` that fails the test on any console error or uncaught exception."""
     context.set_default_timeout(20_000)
     page = context.new_page()
     problems = PageProblems()
@@ -136,6 +134,21 @@ def page(browser: Any, server: Server) -> Iterator[Any]:
     page.wait_for_timeout(200)
     context.close()
     assert not problems.errors, "the page logged errors:\n" + "\n".join(problems.errors)
+
+
+@pytest.fixture
+def page(browser: Any, server: Server) -> Iterator[Any]:
+    """A fresh page (own storage) at desktop size (1400 px); fails the test on any console error."""
+    yield from _checked_page(browser.new_context(viewport={"width": 1400, "height": 900}, base_url=server.url))
+
+
+@pytest.fixture
+def phone(browser: Any, server: Server) -> Iterator[Any]:
+    """A fresh page on a phone (390 x 844, touch); fails the test on any console error."""
+    context = browser.new_context(
+        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, base_url=server.url
+    )
+    yield from _checked_page(context)
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import re
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -259,16 +258,6 @@ def test_a_lander_map_holds_two_objectives_at_a_front_point(page: Any, server: S
         achieved, length = run_episode(checkpoint.policy, env, desired, shown["horizon"], seed=0, max_steps=MAX_STEPS)
         assert shown_close(shown["achieved"], achieved), (shown, achieved)
         assert shown["length"] == length
-
-
-@pytest.fixture
-def phone(browser: Any, server: Server) -> Iterator[Any]:
-    context = browser.new_context(
-        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, base_url=server.url
-    )
-    context.set_default_timeout(20_000)
-    yield context.new_page()
-    context.close()
 
 
 def test_the_map_and_bounds_from_a_link_on_a_phone(phone: Any, server: Server, screenshots: Path) -> None:

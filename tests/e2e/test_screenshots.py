@@ -4,24 +4,13 @@ needs: nothing wider than the screen."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-from e2e_helpers import CCDST, LANDER, Server, result, save_screenshot
+from e2e_helpers import CCDST, LANDER, result, save_screenshot
 
 pytestmark = pytest.mark.e2e
-
-
-@pytest.fixture
-def phone(browser: Any, server: Server) -> Iterator[Any]:
-    context = browser.new_context(
-        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, base_url=server.url
-    )
-    context.set_default_timeout(20_000)
-    yield context.new_page()
-    context.close()
 
 
 def fits(page: Any) -> None:
