@@ -40,6 +40,19 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
     limits.add_argument("--max-rollouts", type=int, default=4, help="rollouts at once (past it: busy)")
     limits.add_argument("--max-training-runs", type=int, default=2, help="training runs started here at once")
     limits.add_argument("--max-horizon", type=int, default=2000, help="largest desired horizon a command may ask")
+    limits.add_argument("--max-rollout-steps", type=int, default=5000, help="most environment steps of one rollout")
+    limits.add_argument(
+        "--max-rollout-seconds",
+        type=float,
+        default=300.0,
+        help="longest wall time of one streamed rollout, however slowly it is paced (then it is truncated)",
+    )
+    limits.add_argument(
+        "--send-timeout-seconds",
+        type=float,
+        default=10.0,
+        help="a websocket client that takes no message for this long is dropped and its rollout stopped",
+    )
     p.set_defaults(handler=run_serve)
 
 
@@ -61,6 +74,9 @@ def run_serve(args: argparse.Namespace) -> int:
             max_concurrent_rollouts=args.max_rollouts,
             max_training_runs=args.max_training_runs,
             max_horizon=args.max_horizon,
+            max_rollout_steps=args.max_rollout_steps,
+            max_rollout_seconds=args.max_rollout_seconds,
+            send_timeout_seconds=args.send_timeout_seconds,
             viser_port=None if args.no_viser else args.viser_port,
         )
         settings.check_binding()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from pydantic import ValidationError
 
@@ -38,3 +40,20 @@ def test_token_is_not_shown_in_repr() -> None:
 def test_serve_refuses_open_host_without_token(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["serve", "--host", "0.0.0.0", "--port", "8123"]) == 2
     assert "refusing to bind 0.0.0.0 without a token" in capsys.readouterr().err
+
+
+def test_serve_flags_set_the_rollout_limits(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import uvicorn
+
+    served: list = []
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kwargs: served.append(app))
+    argv = ["serve", "--port", "8123", "--checkpoints", str(tmp_path), "--store", str(tmp_path / "s.sqlite")]
+    limits = ["--max-rollout-steps", "700", "--max-rollout-seconds", "12.5", "--send-timeout-seconds", "3"]
+    assert main([*argv, *limits, "--no-viser"]) == 0
+    settings = served[0].state.services.settings
+    assert (settings.max_rollout_steps, settings.max_rollout_seconds, settings.send_timeout_seconds) == (700, 12.5, 3.0)
+    # out of range: one clear error, nothing served
+    assert main([*argv, "--max-rollout-seconds", "0", "--no-viser"]) == 2
+    assert "max_rollout_seconds" in capsys.readouterr().err and len(served) == 1
