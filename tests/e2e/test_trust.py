@@ -372,16 +372,6 @@ def test_the_run_budget_limit_is_the_one_the_server_states(page: Any, server: Se
 
 
 # ----------------------------------------------------------------------------- 11. phones
-@pytest.fixture
-def phone(browser: Any, server: Server) -> Any:
-    context = browser.new_context(
-        viewport={"width": 390, "height": 844}, is_mobile=True, has_touch=True, base_url=server.url
-    )
-    context.set_default_timeout(20_000)
-    yield context.new_page()
-    context.close()
-
-
 @pytest.mark.parametrize("path", [f"/?checkpoint={CCDST}", f"/?checkpoint={LANDER}", "/compare.html", "/monitor.html"])
 def test_no_page_scrolls_sideways_on_a_phone(phone: Any, path: str) -> None:
     phone.goto(path)
