@@ -3,7 +3,10 @@
 // The map: POST /api/checkpoints/{id}/outcome-map rolls a grid of commands out once each and
 // streams the cells as NDJSON (server/protocol.py's map, map_cells, map_done, map_error; their
 // fields are in PROTOCOL.outcome_map). Each cell is coloured by its worst shortfall (the server's,
-// agent/evaluation.py's), shows its achieved return on hover and plays its command on click.
+// agent/evaluation.py's), shows its achieved return on hover and plays its command on click. From
+// the keyboard (issue 18 item 12's reach for the map): Tab focuses the map, the arrow keys (Home,
+// End, Page Up, Page Down) move an outlined current cell, a polite live region says in words what
+// the hover says, and Enter or Space plays the cell as a click does.
 //
 // Constraints: bounds per objective ("at least", "at most"). Front points and map cells whose
 // achieved return breaks a bound are greyed; the one that meets every bound with the most room
@@ -23,6 +26,16 @@ const RELIABILITY_RUNS = 10;
 const SHORTFALL_TOP = 0.5; // colour scale: 0 (delivered) to 50% of the range short, and beyond
 const GREY_VALUE = -0.1; // where a cell that breaks a bound sits on the colour scale
 const GREY = "#d5d9e1";
+const MOVES = {
+  ArrowLeft: ({ row, column }) => ({ row, column: column - 1 }),
+  ArrowRight: ({ row, column }) => ({ row, column: column + 1 }),
+  ArrowUp: ({ row, column }) => ({ row: row + 1, column }), // row 0 is the lowest y, at the bottom
+  ArrowDown: ({ row, column }) => ({ row: row - 1, column }),
+  Home: ({ row }) => ({ row, column: 0 }),
+  End: ({ row }) => ({ row, column: Infinity }),
+  PageUp: ({ column }) => ({ row: Infinity, column }),
+  PageDown: ({ column }) => ({ row: 0, column }),
+};
 
 export const outcomeMapPath = (id) => `/api/checkpoints/${encodeURIComponent(id)}/outcome-map`;
 const reliabilityPath = (id) => `/api/checkpoints/${encodeURIComponent(id)}/reliability`;
@@ -122,6 +135,8 @@ export class OutcomeMapPanel {
     this.controller = null;
     this.bounds = [];
     this.proposal = null; // {checkpoint, command, label}
+    this.cursor = null; // the keyboard's current cell, {row, column}
+    this.cursorShown = false; // outlined on the plot (while the map has the keyboard's focus)
     this.build();
   }
 
@@ -142,6 +157,7 @@ export class OutcomeMapPanel {
       ),
       el("div", { class: "map-progress-row" }, el("progress", { id: "map-progress", value: "0", max: "1", hidden: true, "aria-label": "Cells rolled out" }), el("p", { id: "map-status", class: "hint", "aria-live": "polite" }, "")),
       el("div", { id: "map-plot", class: "plot plot-map", hidden: true }),
+      el("p", { id: "map-cell", class: "map-cell", "aria-live": "polite" }),
       el("section", { class: "bounds", "aria-labelledby": "bounds-title" },
         el("h3", { id: "bounds-title" }, "Must hold"),
         el("p", { class: "hint" }, "State bounds on the outcome (higher is better on every objective). The front and the map grey out what breaks them; the outcome that meets them with the most room to spare is proposed and played."),
@@ -170,6 +186,8 @@ export class OutcomeMapPanel {
     this.controller?.abort();
     this.map = null;
     this.proposal = null;
+    this.cursor = null;
+    $("#map-cell").textContent = "";
     const names = front.names;
     const options = (selected) => names.map((name, k) => el("option", { value: String(k), selected: k === selected }, name));
     $("#map-x").replaceChildren(...options(0));
@@ -267,6 +285,8 @@ export class OutcomeMapPanel {
     this.controller = controller;
     const map = { checkpoint: summary.id, request: body, head: null, cells: new Map(), done: false, seed: body.seed };
     this.map = map;
+    this.cursor = null;
+    $("#map-cell").textContent = "";
     $("#map-button").textContent = "Drawing…";
     $("#map-progress").hidden = false;
     $("#map-progress").value = 0;
@@ -339,8 +359,7 @@ export class OutcomeMapPanel {
       z[cell.row][cell.column] = fails ? GREY_VALUE : Math.min(cell.shortfall ?? SHORTFALL_TOP, SHORTFALL_TOP);
       const asked = names.map((n, k) => `${n} ${fmt(cell.desired_return[k])}`).join(" · ");
       const got = names.map((n, k) => `${n} <b>${fmt(cell.achieved_return[k])}</b>`).join(" · ");
-      const verdict = cell.shortfall <= head.tolerance ? "delivered" : `short by ${fmt(cell.shortfall * 100, 2)}% of a range`;
-      text[cell.row][cell.column] = `<b>Asked</b> ${asked} in ${cell.desired_horizon} steps<br><b>Got</b> ${got} in ${cell.length} steps<br>${verdict}${fails ? " · breaks a bound" : ""}`;
+      text[cell.row][cell.column] = `<b>Asked</b> ${asked} in ${cell.desired_horizon} steps<br><b>Got</b> ${got} in ${cell.length} steps<br>${verdicts(cell, head.tolerance, fails).join(" · ")}`;
     }
     const node = $("#map-plot");
     node.hidden = false; // before measuring it
@@ -357,13 +376,24 @@ export class OutcomeMapPanel {
       uirevision: `${map.checkpoint}:${xk}:${yk}:${columns}`, hovermode: "closest", showlegend: false,
       margin: narrow ? { l: 52, r: 8, t: 8, b: 110 } : { l: 64, r: 12, t: 12, b: 56 },
       xaxis: axis(`${names[xk]} asked`, { showgrid: false }), yaxis: axis(`${names[yk]} asked`, { showgrid: false }),
+      shapes: this.cursorShapes(),
     });
-    node.setAttribute("role", "figure");
-    node.setAttribute("aria-label", `Outcome map: ${head.cells} commands, ${names[xk]} across and ${names[yk]} up, ${map.cells.size} played; each cell coloured by how far the policy fell short of it. Hover a cell for its numbers; click one to play it.`);
+    // One focusable widget: the plot's own SVG is hidden from screen readers, the live region
+    // below it says what the current cell got.
+    node.setAttribute("role", "application");
+    node.setAttribute("tabindex", "0");
+    node.setAttribute("aria-describedby", "map-cell");
+    node.setAttribute("aria-label", `Outcome map: ${head.cells} commands, ${names[xk]} across and ${names[yk]} up, ${map.cells.size} played; each cell coloured by how far the policy fell short of it. Arrow keys move between cells (Home and End to a row's ends, Page Up and Page Down to the top and bottom rows); Enter or Space plays the current cell's command.`);
     node.dataset.cells = String(map.cells.size);
     node.dataset.total = String(head.cells);
     if (map.done) node.dataset.state = "done";
-    draw(node, { data: [heat, dots], layout }, narrow ? { displayModeBar: false } : {}).then(() => this.wire(node));
+    draw(node, { data: [heat, dots], layout }, narrow ? { displayModeBar: false } : {}).then(() => {
+      // The toolbar stays usable by mouse but out of the Tab order (as the front's, explore.js).
+      for (const button of node.querySelectorAll(".modebar-btn")) button.setAttribute("tabindex", "-1");
+      for (const svg of node.querySelectorAll("svg.main-svg")) svg.setAttribute("aria-hidden", "true");
+      this.wire(node);
+    });
+    if (this.cursorShown && this.cursor) this.announce();
   }
 
   wire(node) {
@@ -373,12 +403,81 @@ export class OutcomeMapPanel {
       const point = (event.points ?? []).find((p) => p.data?.meta === "map");
       if (!point || !this.map?.head) return;
       const { head } = this.map;
-      const column = nearestIndex(head.x_values, point.x);
-      const row = nearestIndex(head.y_values, point.y);
-      const cell = this.map.cells.get(row * head.x_values.length + column);
-      if (!cell) return;
-      this.context.play({ desired_return: cell.desired_return, desired_horizon: cell.desired_horizon, seed: this.map.seed });
+      // No redraw here (it would remove Plotly's tooltip): the keys carry on from this cell.
+      this.cursor = { row: nearestIndex(head.y_values, point.y), column: nearestIndex(head.x_values, point.x) };
+      this.playCell();
     });
+    node.addEventListener("focus", () => {
+      // A mouse click focuses the map too; only the keyboard's focus outlines a cell.
+      if (!this.map?.head || !node.matches(":focus-visible")) return;
+      this.cursor = this.cursor ?? { row: 0, column: 0 };
+      this.showCursor(true);
+    });
+    node.addEventListener("blur", () => this.showCursor(false));
+    node.addEventListener("keydown", (event) => this.onKey(event));
+  }
+
+  onKey(event) {
+    const head = this.map?.head;
+    if (!head || event.altKey || event.ctrlKey || event.metaKey) return;
+    if (event.key === "Enter" || event.key === " ") {
+      event.preventDefault();
+      if (!this.cursor) this.cursor = { row: 0, column: 0 };
+      this.showCursor(true);
+      this.playCell();
+      return;
+    }
+    const move = MOVES[event.key];
+    if (!move) return;
+    event.preventDefault(); // the page does not scroll
+    const next = move(this.cursor ?? { row: 0, column: 0 });
+    const clamp = (value, count) => Math.max(0, Math.min(count - 1, value));
+    this.cursor = { row: clamp(next.row, head.y_values.length), column: clamp(next.column, head.x_values.length) };
+    this.showCursor(true);
+  }
+
+  /** Outline the current cell (or take the outline off) and say what it got. */
+  showCursor(shown) {
+    const node = $("#map-plot");
+    if (!shown && !this.cursorShown) return;
+    this.cursorShown = shown;
+    if (shown) this.announce();
+    if (node.data) Plotly.relayout(node, { shapes: this.cursorShapes() });
+  }
+
+  /** The current cell's outline: white between dark, visible on every colour of the scale. */
+  cursorShapes() {
+    const head = this.map?.head;
+    if (!this.cursorShown || !this.cursor || !head) return [];
+    const [x0, x1] = cellEdges(head.x_values, this.cursor.column);
+    const [y0, y1] = cellEdges(head.y_values, this.cursor.row);
+    const rect = (color, width) => ({ type: "rect", xref: "x", yref: "y", x0, x1, y0, y1, line: { color, width }, fillcolor: "rgba(0, 0, 0, 0)", layer: "above" });
+    return [rect("#111827", 7), rect("#ffffff", 3)];
+  }
+
+  /** The live region's words for the current cell: the same numbers and verdict as its hover. */
+  announce() {
+    const { head, cells } = this.map;
+    const names = this.context.front().names;
+    const { row, column } = this.cursor;
+    const cell = cells.get(row * head.x_values.length + column);
+    const asked = [[head.x_objective, head.x_values[column]], [head.y_objective, head.y_values[row]]].map(([k, value]) => `${names[k]} asked ${fmt(value)}`).join(", ");
+    const where = `Column ${column + 1} of ${head.x_values.length}, row ${row + 1} of ${head.y_values.length}.`;
+    let words = `${asked}: not played yet. ${where}`;
+    if (cell) {
+      const got = names.map((n, k) => `${n} ${fmt(cell.achieved_return[k])}`).join(", ");
+      const fails = hasBounds(this.bounds) && !meetsBounds(cell.achieved_return, this.bounds);
+      words = `${asked}: achieved ${got} in ${cell.length} steps (asked ${cell.desired_horizon}), ${verdicts(cell, head.tolerance, fails).join(", ")}. ${where}`;
+    }
+    // Set again, the same words would be announced again on every repaint of a streaming map.
+    if ($("#map-cell").textContent !== words) $("#map-cell").textContent = words;
+  }
+
+  /** Play the current cell's command in the episode player (a click and Enter alike). */
+  playCell() {
+    const { head, cells, seed } = this.map;
+    const cell = cells.get(this.cursor.row * head.x_values.length + this.cursor.column);
+    if (cell) this.context.play({ desired_return: cell.desired_return, desired_horizon: cell.desired_horizon, seed });
   }
 
   // ------------------------------------------------------------------ bounds
@@ -550,6 +649,20 @@ function colourScale(tolerance, bounded, narrow) {
     ? { orientation: "h", x: 0.5, xanchor: "center", y: -0.32, yanchor: "top", len: 1, title: { text: `short by, 0% to ${top}+`, side: "top" } }
     : { len: 0.9, title: { text: "short by", side: "right" } };
   return { zmin: low, zmax: SHORTFALL_TOP, colorscale, colorbar: { ...bar, ...placed } };
+}
+
+/** What a cell's hover and its announcement both say of its result (the server's shortfall). */
+function verdicts(cell, tolerance, breaksBound) {
+  const verdict = cell.shortfall === null ? "no finite shortfall" : cell.shortfall <= tolerance ? "delivered" : `short by ${fmt(cell.shortfall * 100, 2)}% of a range`;
+  return breaksBound ? [verdict, "breaks a bound"] : [verdict];
+}
+
+/** A heatmap cell's edges on one axis: halfway to its neighbours (a lone end cell mirrors its gap). */
+function cellEdges(values, index) {
+  const gap = (i) => values[i + 1] - values[i];
+  const low = index > 0 ? (values[index - 1] + values[index]) / 2 : values[index] - gap(0) / 2;
+  const high = index < values.length - 1 ? (values[index] + values[index + 1]) / 2 : values[index] + gap(values.length - 2) / 2;
+  return [low, high];
 }
 
 function nearestIndex(values, value) {

@@ -1,6 +1,7 @@
 """Keyboard and screen-reader use (issue 18 item 12): an axe-core scan of every page, served from the
-pinned npm package (tests/e2e/package-lock.json, installed by `make test`), never a CDN; and the
-front's points reachable and runnable from the keyboard."""
+pinned npm package (tests/e2e/package-lock.json, installed by `make test`), never a CDN, Explore
+also with the outcome map drawn; and the front's points reachable and runnable from the keyboard
+(the map's cells: test_outcome_map.py)."""
 
 from __future__ import annotations
 
@@ -45,6 +46,19 @@ def test_an_episode_page_has_no_serious_violations_either(page: Any) -> None:
     page.goto(f"/?checkpoint={CCDST}&return=-3,4.8&horizon=3&seed=0&speed=max")
     result(page)
     page.wait_for_timeout(500)
+    assert serious_violations(page) == []
+
+
+def test_explore_with_the_outcome_map_drawn_has_no_serious_violations(page: Any) -> None:
+    """A small map, its current cell outlined and announced from the keyboard, scanned as it is."""
+    page.goto(f"/?checkpoint={CCDST}&map=10")
+    page.wait_for_function("() => document.getElementById('map-plot').dataset.state === 'done'", timeout=60_000)
+    page.focus("#map-button")
+    page.keyboard.press("Tab")
+    page.keyboard.press("ArrowRight")
+    assert page.evaluate("() => document.activeElement.id") == "map-plot"
+    assert page.locator("#map-cell").inner_text().startswith("time asked")
+    assert page.evaluate("() => document.getElementById('map-plot').layout.shapes.length") > 0
     assert serious_violations(page) == []
 
 

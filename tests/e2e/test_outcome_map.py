@@ -153,6 +153,114 @@ def test_the_ccdst_map_shows_each_commands_rollout_and_plays_it(page: Any, serve
     save_screenshot_of(page, "#outcome-map", screenshots / "outcome-map-bounds.png")
 
 
+def announced(page: Any) -> dict[str, Any]:
+    """What the map's live region says of the current cell, read back into numbers."""
+    text = page.locator("#map-cell").inner_text()
+    match = re.fullmatch(
+        r"time asked (\S+), treasure asked (\S+): achieved time (\S+), treasure (\S+) in (\d+) steps"
+        r" \(asked (\d+)\), (.+)\. Column (\d+) of 10, row (\d+) of 10\.",
+        text,
+    )
+    assert match, text
+    return {
+        "asked": [number(match[1]), number(match[2])],
+        "achieved": [number(match[3]), number(match[4])],
+        "length": int(match[5]),
+        "horizon": int(match[6]),
+        "verdict": match[7],
+        "column": int(match[8]) - 1,
+        "row": int(match[9]) - 1,
+    }
+
+
+def outlined(page: Any) -> list[dict[str, float]]:
+    """The rectangles drawn on the map (the current cell's outline)."""
+    return page.evaluate(
+        "() => (document.getElementById('map-plot').layout.shapes ?? []).map(({x0, x1, y0, y1}) => ({x0, x1, y0, y1}))"
+    )
+
+
+def test_the_map_is_usable_from_the_keyboard(page: Any, server: Server) -> None:
+    """Tab reaches the map, the arrows move an outlined cell, its numbers are said in words (those
+    `pcn eval`'s rollout gets), and Enter plays it as a click does."""
+    checkpoint = load_checkpoint(server.checkpoints_dir / CCDST)
+    env = checkpoint.make_env()
+    ranges = objective_range(np.array([p.desired_return for p in checkpoint.front.points]))
+    open_explore(page, f"?checkpoint={CCDST}")
+    page.select_option("#speed", "max")
+    draw_map(page, 10)
+    grid = heatmap(page)
+    node = page.locator("#map-plot")
+    assert node.get_attribute("role") == "application"
+    assert node.get_attribute("aria-label").startswith("Outcome map: 100 commands, time across and treasure up")
+    assert page.locator("#map-cell").get_attribute("aria-live") == "polite"
+    # One cell the policy delivered and one it fell short of (by the server's shortfalls, the colours).
+    delivered = next((r, c) for r in range(10) for c in range(10) if grid["z"][r][c] <= 0.05)
+    short = next((r, c) for r in range(9, -1, -1) for c in range(10) if grid["z"][r][c] > 0.05)
+    page.focus("#map-button")
+    page.keyboard.press("Tab")
+    assert page.evaluate("() => document.activeElement.id") == "map-plot"
+    assert page.evaluate("() => getComputedStyle(document.activeElement).outlineStyle") not in ("none", "")
+    assert announced(page)["row"] == 0 and announced(page)["column"] == 0  # it starts bottom left
+    page.keyboard.press("ArrowDown")  # already at the bottom: it stays
+    page.keyboard.press("End")
+    assert announced(page)["column"] == 9
+    page.keyboard.press("Home")
+    position = (0, 0)
+    for row, column in [short, delivered]:
+        for key, steps in [("ArrowUp", row - position[0]), ("ArrowDown", position[0] - row)]:
+            for _ in range(max(steps, 0)):
+                page.keyboard.press(key)
+        for key, steps in [("ArrowRight", column - position[1]), ("ArrowLeft", position[1] - column)]:
+            for _ in range(max(steps, 0)):
+                page.keyboard.press(key)
+        position = (row, column)
+        said = announced(page)
+        assert (said["row"], said["column"]) == (row, column)
+        desired = np.array([grid["x"][column], grid["y"][row]], dtype=np.float32)
+        assert shown_close(said["asked"], desired), (said, desired)
+        achieved, length = run_episode(checkpoint.policy, env, desired, said["horizon"], seed=0, max_steps=MAX_STEPS)
+        assert shown_close(said["achieved"], achieved), (said, achieved)
+        assert said["length"] == length
+        assert f"in {said['horizon']} steps" in grid["text"][row][column]
+        shortfall = worst_shortfalls(desired, achieved, ranges)[0]
+        if (row, column) == delivered:
+            assert said["verdict"] == "delivered" and shortfall <= 0.05
+        else:
+            percent = re.fullmatch(r"short by (\S+)% of a range", said["verdict"])
+            assert percent and shortfall > 0.05, said
+            assert number(percent[1]) == pytest.approx(shortfall * 100, rel=0.01)
+        # The current cell is outlined on the plot, around its centre and inside its neighbours'.
+        shapes = outlined(page)
+        assert shapes, "no outline drawn"
+        for shape in shapes:
+            assert shape["x0"] < grid["x"][column] < shape["x1"] and shape["y0"] < grid["y"][row] < shape["y1"]
+            assert shape["x1"] - shape["x0"] == pytest.approx(grid["x"][1] - grid["x"][0], rel=1e-6)
+    # Enter plays the current cell in the episode player: its command, the episode pcn eval gets.
+    page.keyboard.press("Enter")
+    shown = result(page)
+    row, column = delivered
+    desired = np.array([grid["x"][column], grid["y"][row]], dtype=np.float32)
+    assert shown["desired_return"] == pytest.approx(desired.tolist(), abs=1e-6)
+    said = announced(page)
+    achieved, length = run_episode(checkpoint.policy, env, desired, said["horizon"], seed=0, max_steps=MAX_STEPS)
+    assert shown["achieved_return"] == pytest.approx(achieved.tolist(), abs=1e-9) and shown["length"] == length
+    assert page.evaluate("() => document.activeElement.id") == "map-plot"  # the keys carry on
+    # A bound the current cell breaks: it stays reachable and says so (the cell is greyed).
+    page.fill("#bound-min-1", str(float(achieved[1]) + 1))
+    page.locator("#bound-min-1").dispatch_event("change")
+    page.focus("#map-plot")
+    page.keyboard.press("ArrowLeft" if column else "ArrowRight")
+    page.keyboard.press("ArrowRight" if column else "ArrowLeft")
+    said = announced(page)
+    assert (said["row"], said["column"]) == delivered
+    assert said["verdict"] == "delivered, breaks a bound"
+    assert heatmap(page)["z"][row][column] < 0
+    # Blurred, the outline goes: a mouse user sees only the hover.
+    page.focus("#map-button")
+    page.wait_for_function("() => (document.getElementById('map-plot').layout.shapes ?? []).length === 0")
+
+
 def save_screenshot_of(page: Any, selector: str, path: Path) -> None:
     """One card as a person sees it: no hover label, no focus ring, the sticky header not over it."""
     page.mouse.move(2, 2)
