@@ -100,7 +100,7 @@ def test_a_finished_training_shows_its_curves_and_front_evolution(page: Any, ser
     kept_index = [f["step"] for f in fronts].index(kept_step)
     page.locator("#front-step").fill(str(kept_index))
     page.wait_for_function(
-        "() => document.getElementById('front-step-label').textContent.endsWith(\"kept (the run's result)\")"
+        "() => document.getElementById('front-step-label').textContent.includes(\" · kept (the run's result)\")"
     )
     page.locator("#front-step").fill(str(len(fronts) - 1))
     save_screenshot(page, screenshots / "monitor.png")

@@ -106,7 +106,7 @@ def _back_link(tab: Any) -> str:
 
 
 def test_the_3d_view_opens_on_explores_point_links_back_and_keeps_each_tab_apart(
-    context: Any, viser_server: Server
+    context: Any, viser_server: Server, trained: tuple[Path, Path]
 ) -> None:
     explore = context.new_page()
     explore.goto(f"/?checkpoint={LANDER}")
@@ -131,10 +131,12 @@ def test_the_3d_view_opens_on_explores_point_links_back_and_keeps_each_tab_apart
         "point": ["2"],
     }
 
-    # A second tab at the view's plain address shows the default checkpoint. Each tab switches on
+    # A second tab at the view's plain address shows the default checkpoint: the first by name (other
+    # browser tests may have copied bundled checkpoints into the shared folder). Each tab switches on
     # its own: the second one to the lander, then the first one away from it.
     plain = _viser_tab(context, href.split("?")[0])
-    assert _shown_checkpoint(plain) == CCDST
+    default = min(p.name for p in trained[0].iterdir() if (p / "checkpoint.json").is_file())
+    assert _shown_checkpoint(plain) == default
     _pick_checkpoint(plain, LANDER)
     assert _shown_checkpoint(linked) == LANDER
     _pick_checkpoint(linked, CCDST)
