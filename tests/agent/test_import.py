@@ -95,7 +95,14 @@ def test_imported_policy_acts_and_returns_as_morl_baselines(tmp_path, env_id, sc
         np.testing.assert_allclose(ours, np.clip(theirs.numpy(), low, high), atol=1e-6)
     else:
         np.testing.assert_array_equal(ours, theirs.argmax(dim=1).numpy())
-        assert len(set(ours.tolist())) > 1  # a trained policy, not a constant
+        # The action distributions themselves, not only their argmax: after a short training the greedy
+        # action can be the same in every one of these states (morl-baselines' warm-up episodes are not
+        # seeded), which would make equal argmaxes say little. morl-baselines' head ends in a log-softmax.
+        with torch.no_grad():
+            logits = policy.model(torch.from_numpy(observations), torch.from_numpy(desired), torch.from_numpy(horizons))
+        log_probabilities = torch.log_softmax(logits, dim=1).numpy()
+        np.testing.assert_allclose(log_probabilities, theirs.numpy(), rtol=1e-5, atol=1e-5)
+        assert np.ptp(theirs.numpy(), axis=0).max() > 1e-3  # the distributions vary over the states
 
     # the same returns: morl-baselines' own greedy episode against the imported checkpoint's front
     points = checkpoint.front.points
