@@ -9,19 +9,14 @@ tests take; by default they go to a temporary folder.
 from __future__ import annotations
 
 import os
-import socket
 import sys
-import threading
-import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
-from e2e_helpers import Server
+from e2e_helpers import Server, free_port, serve
 
 CHROMIUM = os.environ.get("PCN_E2E_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -70,44 +65,22 @@ def trained(tiny_trainings: Any, tmp_path_factory: pytest.TempPathFactory) -> tu
     return copy.checkpoints_dir, copy.store_path
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 @pytest.fixture(scope="session")
 def server(trained: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """The real app (create_app) served by uvicorn in a background thread."""
-    import uvicorn
-
-    from server.app import create_app
     from server.settings import Settings
 
     checkpoints, store = trained
-    port = _free_port()
     settings = Settings(
-        port=port, checkpoints_dir=checkpoints, store_path=store, run_logs_dir=tmp_path_factory.mktemp("run-logs")
+        port=free_port(),
+        checkpoints_dir=checkpoints,
+        store_path=store,
+        run_logs_dir=tmp_path_factory.mktemp("run-logs"),
     )
     if os.environ.get("PCN_E2E_FRONTEND"):  # another copy of the pages, e.g. to show a test failing without a fix
         settings = settings.model_copy(update={"frontend_dir": Path(os.environ["PCN_E2E_FRONTEND"])})
-    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning", lifespan="on")
-    uvicorn_server = uvicorn.Server(config)
-    thread = threading.Thread(target=uvicorn_server.run, name="e2e-server", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            with urllib.request.urlopen(url + "/api/health", timeout=2):
-                break
-        except (urllib.error.URLError, ConnectionError):
-            if time.monotonic() > deadline or not thread.is_alive():
-                raise RuntimeError("the server did not start") from None
-            time.sleep(0.1)
-    yield Server(url, checkpoints, store)
-    uvicorn_server.should_exit = True
-    thread.join(timeout=15)
+    with serve(settings) as running:
+        yield running
 
 
 @pytest.fixture(scope="session")

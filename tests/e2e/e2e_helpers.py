@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import shutil
+import socket
+import threading
+import time
+import urllib.error
 import urllib.request
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +38,43 @@ class Server:
         )
         with urllib.request.urlopen(request, timeout=60) as response:
             return json.load(response)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextlib.contextmanager
+def serve(settings: Any, name: str = "e2e-server") -> Iterator[Server]:
+    """The real app (`create_app(settings)`) served by uvicorn in a background thread on
+    `settings.port`, once its health endpoint answers; stopped on exit."""
+    import uvicorn
+
+    from server.app import create_app
+
+    config = uvicorn.Config(
+        create_app(settings), host="127.0.0.1", port=settings.port, log_level="warning", lifespan="on"
+    )
+    uvicorn_server = uvicorn.Server(config)
+    thread = threading.Thread(target=uvicorn_server.run, name=name, daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{settings.port}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=2):
+                break
+        except (urllib.error.URLError, ConnectionError):
+            if time.monotonic() > deadline or not thread.is_alive():
+                raise RuntimeError("the server did not start") from None
+            time.sleep(0.1)
+    try:
+        yield Server(url, settings.checkpoints_dir, settings.store_path)
+    finally:
+        uvicorn_server.should_exit = True
+        thread.join(timeout=15)
 
 
 # Page coordinates of point `index` of the trace whose meta is `meta`, in a cartesian plot (x/y

@@ -9,17 +9,14 @@ an option picked.
 
 from __future__ import annotations
 
-import threading
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 import pytest
-from e2e_helpers import CCDST, LANDER, Server, result
+from e2e_helpers import CCDST, LANDER, Server, free_port, result, serve
 
 pytestmark = pytest.mark.e2e
 
@@ -29,41 +26,18 @@ TIMEOUT = 60_000
 @pytest.fixture(scope="module")
 def viser_server(trained: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """The real app with its 3-D view (viser_port=0: any free port), served by uvicorn."""
-    import socket
-
-    import uvicorn
-
-    from server.app import create_app
     from server.settings import Settings
 
     checkpoints, store = trained
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = int(sock.getsockname()[1])
     settings = Settings(
-        port=port,
+        port=free_port(),
         checkpoints_dir=checkpoints,
         store_path=store,
         run_logs_dir=tmp_path_factory.mktemp("run-logs"),
         viser_port=0,
     )
-    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning", lifespan="on")
-    uvicorn_server = uvicorn.Server(config)
-    thread = threading.Thread(target=uvicorn_server.run, name="e2e-viser-server", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            with urllib.request.urlopen(url + "/api/health", timeout=2):
-                break
-        except (urllib.error.URLError, ConnectionError):
-            if time.monotonic() > deadline or not thread.is_alive():
-                raise RuntimeError("the server did not start") from None
-            time.sleep(0.1)
-    yield Server(url, checkpoints, store)
-    uvicorn_server.should_exit = True
-    thread.join(timeout=15)
+    with serve(settings, name="e2e-viser-server") as running:
+        yield running
 
 
 @pytest.fixture
