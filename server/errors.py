@@ -19,7 +19,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from server.jsonsafe import finite_json
 from server.launcher import RunNotManagedError, RunNotRunningError, TrainingBusyError
 from server.registry import BrokenCheckpointError, CheckpointNotFoundError
-from server.rollouts import RolloutBusyError
+from server.rollouts import RolloutBusyError, RolloutFailedError
 from server.store_reader import StoreUnavailableError
 
 logger = logging.getLogger(__name__)
@@ -36,11 +36,6 @@ class ErrorResponse(BaseModel):
 class RunNotFoundError(LookupError):
     def __init__(self, run_id: str) -> None:
         super().__init__(f"no run with id {run_id!r}")
-
-
-class RolloutFailedError(RuntimeError):
-    """The environment or policy raised during a rollout (the checkpoint's environment cannot be
-    built here, say): 409, as the websocket's `rollout_failed`, not a 500."""
 
 
 _DESCRIPTIONS = {

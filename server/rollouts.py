@@ -40,6 +40,11 @@ class RolloutBusyError(RuntimeError):
     """Every rollout slot is taken."""
 
 
+class RolloutFailedError(RuntimeError):
+    """The environment or policy raised during a rollout (the checkpoint's environment cannot be
+    built here, say): 409, as the websocket's `rollout_failed`, not a 500."""
+
+
 @dataclass(frozen=True)
 class EpisodeResult:
     seed: int | None
@@ -100,17 +105,30 @@ class RolloutRunner:
         its future, for work that hands over results as it goes (the outcome map's cells)."""
         return self._submit(work, *args)
 
-    async def call(self, work: Callable[..., T], *args: Any) -> T:
-        """Run `work(*args)` in a rollout slot (RolloutBusyError when none is free), e.g. a
-        reliability request's runs."""
-        return await asyncio.wrap_future(self._submit(work, *args))
+    async def call(
+        self,
+        work: Callable[..., T],
+        *args: Any,
+        failure: str = "the rollout failed",
+        passes: tuple[type[Exception], ...] = (),
+    ) -> T:
+        """Run `work(*args)` in a rollout slot and return its result: RolloutBusyError when no slot
+        is free; an exception of `passes` as it is; any other (the environment or policy raised) is
+        logged and becomes RolloutFailedError("<failure>: ..."), the REST answer to a failed rollout."""
+        expected: tuple[type[Exception], ...] = (RolloutBusyError, *passes)
+        try:
+            return await asyncio.wrap_future(self._submit(work, *args))
+        except expected:
+            raise
+        except Exception as exc:
+            logger.exception("%s", failure)
+            raise RolloutFailedError(f"{failure}: {type(exc).__name__}: {exc}") from None
 
     async def episodes(
         self, checkpoint: Checkpoint, command: Command, seed: int | None, count: int
     ) -> list[EpisodeResult]:
         """Run `count` episodes with seeds seed, seed + 1, ... (as `pcn eval` does)."""
-        future = self._submit(run_episodes, checkpoint, command, seed, count, self.max_steps)
-        return await asyncio.wrap_future(future)
+        return await self.call(run_episodes, checkpoint, command, seed, count, self.max_steps)
 
     def stream(
         self,

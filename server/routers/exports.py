@@ -22,7 +22,7 @@ from agent.buffer import non_dominated_mask
 from agent.checkpoint import Checkpoint
 from agent.command import Command
 from server.deps import Authorized, RegistryDep, ServicesDep, SettingsDep
-from server.errors import ErrorResponse, RolloutFailedError, error_responses
+from server.errors import ErrorResponse, error_responses
 from server.exports import (
     Clip,
     ClipTooLargeError,
@@ -34,7 +34,6 @@ from server.exports import (
     render_report,
 )
 from server.jsonsafe import finite_json
-from server.rollouts import RolloutBusyError
 from server.routers.checkpoints import CheckpointId
 from server.schemas import ClipRequest, ReportRequest
 
@@ -87,15 +86,18 @@ async def episode_clip(
     clip), `X-Episode-Length` (steps the episode took), `X-Achieved-Return` (its return, JSON)."""
     checkpoint = await anyio.to_thread.run_sync(registry.load, checkpoint_id)
     command = _command(checkpoint, request.desired_return, request.desired_horizon, settings.max_horizon)
-    try:
-        data, clip = await services.runner.call(_make_clip, checkpoint, command, request, settings.max_rollout_steps)
+    try:  # the environment cannot render, the encoder failed: RolloutFailedError, as rollouts say it
+        data, clip = await services.runner.call(
+            _make_clip,
+            checkpoint,
+            command,
+            request,
+            settings.max_rollout_steps,
+            failure="the clip could not be made",
+            passes=(ClipTooLargeError,),
+        )
     except ClipTooLargeError as exc:
         raise HTTPException(413, str(exc)) from None
-    except RolloutBusyError:
-        raise
-    except Exception as exc:  # the environment cannot render, the encoder failed: say so, as rollouts do
-        logger.exception("clip of %s failed", checkpoint_id)
-        raise RolloutFailedError(f"the clip could not be made: {type(exc).__name__}: {exc}") from None
     name = _file_name(checkpoint_id, f".{request.format}")
     headers = {
         "Content-Disposition": f'attachment; filename="{name}"',
@@ -167,15 +169,17 @@ async def checkpoint_report(
         raise HTTPException(409, str(exc)) from None
     try:
         items = await services.runner.call(
-            _report_items, checkpoint, request, indices, settings.max_horizon, settings.max_rollout_steps
+            _report_items,
+            checkpoint,
+            request,
+            indices,
+            settings.max_horizon,
+            settings.max_rollout_steps,
+            failure="the report could not be made",
+            passes=(ClipTooLargeError,),
         )
     except ClipTooLargeError as exc:
         raise HTTPException(413, str(exc)) from None
-    except RolloutBusyError:
-        raise
-    except Exception as exc:
-        logger.exception("report of %s failed", checkpoint_id)
-        raise RolloutFailedError(f"the report could not be made: {type(exc).__name__}: {exc}") from None
     meta = checkpoint.meta
     front_points = [{**p.model_dump(), "dominated": d} for p, d in zip(points, dominated, strict=True)]
     summary = {

@@ -18,7 +18,7 @@ from agent.checkpoint import Checkpoint
 from agent.command import Command
 from agent.reliability import DETERMINISTIC_ENV_IDS, Condition, Reliability, Run, assess_command, preset_conditions
 from server.deps import Authorized, RegistryDep, RunnerDep, SettingsDep
-from server.errors import RolloutFailedError, error_responses
+from server.errors import error_responses
 from server.jsonsafe import finite_list
 from server.protocol import (
     MAX_RELIABILITY_RUNS,
@@ -29,7 +29,6 @@ from server.protocol import (
     ReliabilityResult,
     ReliabilityRun,
 )
-from server.rollouts import RolloutBusyError
 from server.routers.checkpoints import CheckpointId
 
 router = APIRouter(tags=["reliability"])
@@ -117,24 +116,13 @@ async def run_reliability(
             condition.check(checkpoint.policy.reward_dim)
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
-    try:
-        result = await runner.call(_assess, checkpoint, command, request, conditions, runner.max_steps)
-    except RolloutBusyError:
-        raise
-    except Exception as exc:  # the environment or policy raised: as the REST rollouts' 409
-        logger.exception("reliability runs of %s failed", checkpoint_id)
-        raise RolloutFailedError(f"the rollout failed: {type(exc).__name__}: {exc}") from None
+    result = await runner.call(_assess, checkpoint, command, request, conditions, runner.max_steps)
     names = checkpoint.meta.spaces.objective_names
     return ReliabilityResult(
         checkpoint=checkpoint_id,
         desired_return=finite_list(request.desired_return),
         desired_horizon=command.desired_horizon,
-        runs=[
-            ReliabilityRun(
-                seed=run.seed, achieved_return=finite_list(run.achieved_return), length=run.length, held=run.held
-            )
-            for run in result.runs
-        ],
+        runs=[_run_out(run) for run in result.runs],
         conditions=[
             ConditionCount(**wire.model_dump(), description=condition.describe(names), held=held, runs=len(result.runs))
             for wire, condition, held in zip(request.conditions, conditions, result.held_counts, strict=True)

@@ -10,11 +10,10 @@ from fastapi import APIRouter, HTTPException, Query, WebSocket
 
 from agent.command import Command
 from server.deps import Authorized, RegistryDep, ServicesDep, SettingsDep, origin_allowed, token_matches
-from server.errors import RolloutFailedError, error_responses
+from server.errors import error_responses
 from server.jsonsafe import finite_list
 from server.protocol import ErrorMessage
 from server.rollout_socket import RolloutSocket
-from server.rollouts import RolloutBusyError
 from server.routers.checkpoints import CheckpointId
 from server.schemas import EpisodeOut, RolloutRequest, RolloutResult
 
@@ -50,13 +49,7 @@ async def run_rollouts(
         )
     except ValueError as exc:
         raise HTTPException(422, str(exc)) from None
-    try:
-        results = await services.runner.episodes(checkpoint, command, request.seed, request.episodes)
-    except RolloutBusyError:
-        raise
-    except Exception as exc:  # the environment or policy raised: the websocket's rollout_failed
-        logger.exception("rollout of %s failed", checkpoint_id)
-        raise RolloutFailedError(f"the rollout failed: {type(exc).__name__}: {exc}") from None
+    results = await services.runner.episodes(checkpoint, command, request.seed, request.episodes)
     return RolloutResult(
         checkpoint=checkpoint_id,
         desired_return=finite_list(request.desired_return),  # as asked, not its float32 copy
