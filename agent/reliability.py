@@ -4,7 +4,7 @@ A PCN policy is greedy, so on a deterministic task every run of a command is the
 stochastic task (`mo-lunar-lander-continuous-v3`'s terrain and push, `mo-mountaincarcontinuous-v0`'s
 start, MuJoCo's reset noise) the seed changes the start, and one command gives a cloud of returns.
 `assess_command` rolls the command out once per seed, the seeds' episodes in lock-step through
-`agent.rollout.rollout_batch` (one policy call per step for every run still going; each episode is
+`agent.evaluation.run_episodes` (`rollout_batch`: one policy call per step for every run still going; each episode is
 exactly the one `agent.evaluation.run_episode`, and so `evaluate_command`, gives its seed, which
 the tests check), checks each run against
 the `Condition`s a person states ("landing > 0": lands; "time >= -150"), and counts how often each
@@ -27,9 +27,9 @@ import numpy as np
 
 import agent.envs as envs
 from agent.command import Command
+from agent.evaluation import run_episodes
 from agent.model import ActingPolicy
 from agent.objectives import objective_names
-from agent.rollout import StepRecord, rollout_batch
 
 logger = logging.getLogger(__name__)
 
@@ -172,12 +172,10 @@ def iter_runs(
             batch = list(seeds[start : start + batch_size])
             while len(envs) < len(batch):
                 envs.append(make_env())
-            last: dict[int, StepRecord] = {}
-            for records in rollout_batch(policy, envs[: len(batch)], [command] * len(batch), batch, max_steps):
-                last.update(records)
-            for i, seed in enumerate(batch):
-                values = [float(x) for x in last[i].accrued_return]
-                length = last[i].t + 1
+            jobs = [(command.desired_return, command.desired_horizon, seed) for seed in batch]
+            episodes = run_episodes(policy, envs[: len(batch)], jobs, max_steps)
+            for seed, (achieved, length) in zip(batch, episodes, strict=True):
+                values = [float(x) for x in achieved]
                 yield Run(seed, values, length, [c.holds(values, length) for c in conditions])
     finally:
         for env in envs:
