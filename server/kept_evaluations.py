@@ -129,6 +129,11 @@ class ExplorerRegistry(CheckpointRegistry):
         except BrokenCheckpointError as exc:
             raise BrokenCheckpointError(_named(str(exc), split[1], checkpoint_id)) from None
 
+    def cached(self, checkpoint_id: str) -> Checkpoint | None:
+        if "@" in checkpoint_id:  # a kept evaluation's folder checks read more than stat: load it in a thread
+            return None
+        return super().cached(checkpoint_id)
+
     def load(self, checkpoint_id: str) -> Checkpoint:
         split = self._split(checkpoint_id)
         if split is None:

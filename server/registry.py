@@ -224,6 +224,22 @@ class CheckpointRegistry:
             raise BrokenCheckpointError(f"checkpoint {checkpoint_id!r} cannot be read: {self._message(exc)}") from None
 
     # ------------------------------------------------------------------ loading
+    def cached(self, checkpoint_id: str) -> Checkpoint | None:
+        """The loaded checkpoint if it is in the cache and its files have not changed since, else
+        None (then `load` it from a worker thread). Costs a few `stat` calls and no reading, so the
+        event loop can ask before it hands a start over to a thread: a click on a checkpoint already
+        in use then reaches its rollout one thread hop sooner."""
+        if not ID_PATTERN.fullmatch(checkpoint_id):
+            return None
+        with self._lock:
+            cached = self._loaded.get(checkpoint_id)
+        if cached is None or cached[0] != self._signature(self.root / checkpoint_id):
+            return None
+        with self._lock:
+            if checkpoint_id in self._loaded:
+                self._loaded.move_to_end(checkpoint_id)
+        return cached[1]
+
     def load(self, checkpoint_id: str) -> Checkpoint:
         """The loaded checkpoint (cached until its files change); raises CheckpointNotFoundError or
         BrokenCheckpointError. Blocking: call it from a worker thread."""

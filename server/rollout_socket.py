@@ -105,7 +105,9 @@ class RolloutSocket:
         await self._stop_current()  # one rollout per connection: a new start replaces the old one
         services = self.services
         try:
-            checkpoint = await anyio.to_thread.run_sync(services.registry.load, start.checkpoint)
+            checkpoint = services.registry.cached(start.checkpoint)
+            if checkpoint is None:  # not loaded yet, or its files changed: read it off the event loop
+                checkpoint = await anyio.to_thread.run_sync(services.registry.load, start.checkpoint)
             command = Command.for_checkpoint(
                 checkpoint, start.desired_return, start.desired_horizon, services.settings.max_horizon
             )

@@ -105,6 +105,24 @@ def test_loading_one_checkpoint_does_not_stall_another(checkpoints_copy: Path, m
     assert registry.load("slow").env_id == "ccdst-v0"
 
 
+def test_the_event_loops_cache_lookup_never_returns_a_stale_or_unloaded_checkpoint(checkpoints_copy: Path) -> None:
+    """`cached` lets a websocket start skip the worker thread; it must answer None whenever `load`
+    would read something: never loaded, files changed since, gone, or an id that names no folder."""
+    registry = CheckpointRegistry(checkpoints_copy)
+    assert registry.cached(CCDST) is None  # not loaded yet
+    loaded = registry.load(CCDST)
+    assert registry.cached(CCDST) is loaded
+    front = checkpoints_copy / CCDST / "front.json"
+    front.write_text(front.read_text() + "\n")  # the files changed: load again, which re-reads
+    assert registry.cached(CCDST) is None
+    reloaded = registry.load(CCDST)
+    assert reloaded is not loaded and registry.cached(CCDST) is reloaded
+    shutil.rmtree(checkpoints_copy / CCDST)
+    assert registry.cached(CCDST) is None
+    for hostile in ("../" + LANDER, "", "a/b", "x" * 200):
+        assert registry.cached(hostile) is None
+
+
 def test_the_listing_restores_a_checkpoint_whose_save_was_cut_short(
     make_client: AppFactory, checkpoints_copy: Path
 ) -> None:
