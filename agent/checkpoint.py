@@ -283,6 +283,35 @@ def save_checkpoint(
     return target
 
 
+def rewrite_front(path: str | Path, front_points: list[dict[str, Any]], metrics: dict[str, float | None]) -> Path:
+    """Replace a saved checkpoint's front and the metrics in its checkpoint.json, keeping the weights,
+    the commands and every other field: the front re-evaluated by the code of the day (`pcn eval
+    --rewrite-front`), so a click on a dot replays that dot. The points must ask exactly the saved
+    commands, in order. Atomic as `save_checkpoint` is: a reader finds the old folder or the new one."""
+    target = Path(path)
+    meta = read_meta(target)
+    old = read_front(target, meta.spaces.reward_dim)
+    front = FrontFile.model_validate({"format_version": old.format_version, "points": front_points})
+    asked = [(tuple(p.desired_return), p.desired_horizon) for p in old.points]
+    if asked != [(tuple(p.desired_return), p.desired_horizon) for p in front.points]:
+        raise ValueError(f"{target}: the new front must ask the saved front's commands, in order")
+    raw = _read_json(target / META_FILE)
+    raw["metrics"] = metrics
+    CheckpointMeta.model_validate(raw)
+    recover_interrupted_saves(target.parent, target.name)
+    staging = _sibling(target, "tmp")
+    shutil.copytree(target, staging)
+    try:
+        (staging / META_FILE).write_text(json.dumps(raw, indent=2, allow_nan=False))
+        (staging / FRONT_FILE).write_text(json.dumps(front.model_dump(), indent=1, allow_nan=False))
+        _durable(staging)
+        _move_into_place(staging, target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return target
+
+
 # A save in progress or cut short leaves hidden siblings of the target, named with the saving
 # process's id: `.<name>.tmp-<pid>-<hex>` (being written, or the old copy after a swap) and
 # `.<name>.old-<pid>-<hex>` (the old copy between the two renames where no swap is offered).

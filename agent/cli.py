@@ -251,6 +251,12 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=1, help="rollouts per command (seeds seed, seed+1, ...)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first rollout of each command")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument(
+        "--rewrite-front",
+        action="store_true",
+        help="write the achieved returns and metrics into the checkpoint's front.json and checkpoint.json "
+        "(same weights and commands), so its dots are what this code's rollouts give",
+    )
     p.set_defaults(handler=run_eval)
 
 
@@ -283,6 +289,11 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise CLIError("--episodes must be at least 1")
     result = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed)
+    if args.rewrite_front:
+        from agent.checkpoint import rewrite_front
+
+        rewrite_front(args.checkpoint, result["points"], result["metrics"])
+        logger.info("rewrote %s's front and metrics with these rollouts", args.checkpoint)
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
         return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import pytest
 
 from agent.cli import evaluate_checkpoint
 from agent.config import PCNConfig
@@ -172,3 +174,41 @@ def test_a_new_config_field_gets_a_flag_with_no_other_edit() -> None:
     expected = {"dropout_rate": 0.25, "head_shape": "deep", "warm_restart": True}
     assert config_flag_values(args, ExtendedConfig) == expected
     assert config_flag_values(parser.parse_args([]), ExtendedConfig) == {}
+
+
+def test_eval_rewrite_front_puts_this_codes_rollouts_into_the_checkpoint(
+    ccdst_checkpoint: Path, tmp_path: Path
+) -> None:
+    """A front saved by older code (here: achieved returns and a hypervolume no rollout gives) is
+    re-evaluated in place: same weights and commands, the dots and metrics of today's rollouts."""
+    from agent.checkpoint import load_checkpoint, read_front, read_meta, rewrite_front
+
+    folder = tmp_path / "ck"
+    shutil.copytree(ccdst_checkpoint, folder)
+    meta_path, front_path = folder / "checkpoint.json", folder / "front.json"
+    weights_before = (folder / "model.safetensors").read_bytes()
+    stale = json.loads(front_path.read_text())
+    for point in stale["points"]:
+        point["achieved_return"] = [v - 1.0 for v in point["achieved_return"]]
+        point["achieved_returns"] = [point["achieved_return"]]
+    front_path.write_text(json.dumps(stale))
+    meta = json.loads(meta_path.read_text())
+    meta["metrics"]["hypervolume"] = 1.0
+    meta_path.write_text(json.dumps(meta))
+
+    proc = pcn("eval", str(folder), "--rewrite-front", "--json")
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)
+    front = read_front(folder, 2)
+    assert [p.achieved_return for p in front.points] == [p["achieved_return"] for p in printed["points"]]
+    assert [p.achieved_return for p in front.points] != [p["achieved_return"] for p in stale["points"]]
+    assert read_meta(folder).metrics["hypervolume"] == printed["metrics"]["hypervolume"] != 1.0
+    assert (folder / "model.safetensors").read_bytes() == weights_before
+    assert load_checkpoint(folder).front.points[0].desired_return == stale["points"][0]["desired_return"]
+    # a second evaluation of the rewritten front finds exactly what it holds
+    assert evaluate_checkpoint(folder, 1, 0)["points"] == printed["points"]
+
+    other = printed["points"][::-1]
+    if len(other) > 1:
+        with pytest.raises(ValueError, match="must ask the saved front's commands"):
+            rewrite_front(folder, other, printed["metrics"])
