@@ -127,7 +127,7 @@ def open_checkpoint(page: Any, base: str, checkpoint: str) -> int:
     return int(page.evaluate(POINT_POSITION, 0)["count"])
 
 
-def click_once(page: Any, index: int) -> dict[str, float | None] | None:
+def click_once(page: Any, index: int, press_ms: int = 0) -> dict[str, float | None] | None:
     """Click front point `index` (hovering first: Plotly picks the point from the hover), wait for the
     first step and frame to be painted, stop the episode; the marks relative to the click, or None
     if no episode started (the click missed the dot three times) or its marks never came."""
@@ -137,7 +137,12 @@ def click_once(page: Any, index: int) -> dict[str, float | None] | None:
         position = page.evaluate(POINT_POSITION, index)
         page.mouse.move(position["x"], position["y"])
         page.wait_for_timeout(150)
-        page.mouse.click(position["x"], position["y"])
+        if press_ms > 0:  # a person's click: the button is held for a moment, then released
+            page.mouse.down()
+            page.wait_for_timeout(press_ms)
+            page.mouse.up()
+        else:  # down and up at once: the page handles the press inside the click's latency
+            page.mouse.click(position["x"], position["y"])
         try:  # a click can miss the dot under heavy load (the hover not yet picked up): try again
             page.wait_for_function("() => performance.getEntriesByName('pcn:start-sent').length", timeout=3000)
             started = True
@@ -175,6 +180,12 @@ def main() -> None:
     parser.add_argument("--ids", default="ccdst-v0,lunar-lander", help="comma-separated checkpoint ids to click on")
     parser.add_argument("--clicks", type=int, default=15, help="clicks per checkpoint (the median is reported)")
     parser.add_argument("--compare", type=Path, help="another copy of the project, clicked in turn with this one")
+    parser.add_argument(
+        "--press-ms",
+        type=int,
+        default=0,
+        help="hold the button this long between press and release, as a person does (0: at once)",
+    )
     args = parser.parse_args()
 
     from playwright.sync_api import sync_playwright
@@ -198,7 +209,7 @@ def main() -> None:
                         count = open_checkpoint(target.page, f"http://127.0.0.1:{target.port}", checkpoint)
                     for k in range(args.clicks):
                         for target in targets:  # in turn, so both see the same load
-                            marks = click_once(target.page, k % count)
+                            marks = click_once(target.page, k % count, args.press_ms)
                             if marks is None:
                                 target.missed += 1
                                 continue

@@ -6,11 +6,17 @@ import { $, actionNames, el, fmt } from "./ui.js";
 
 const CHART_INTERVAL_MS = 80; // redraw the charts at most ~12 times a second while streaming
 
-/** Run `callback` in a task right after the current frame is painted (call from an animation frame). */
+/**
+ * Run `callback` in a task right after the current frame is painted (call from an animation frame).
+ * One channel for all: making a MessageChannel per call cost milliseconds inside the very frame
+ * that paints the first step.
+ */
+const paintChannel = new MessageChannel();
+const afterPaintCallbacks = [];
+paintChannel.port1.onmessage = () => afterPaintCallbacks.shift()?.();
 function afterPaint(callback) {
-  const channel = new MessageChannel();
-  channel.port1.onmessage = () => callback();
-  channel.port2.postMessage(null);
+  afterPaintCallbacks.push(callback);
+  paintChannel.port2.postMessage(null);
 }
 
 export class EpisodeView {
@@ -128,10 +134,12 @@ export class EpisodeView {
   done(message) {
     this.live = false;
     this.finished = true;
-    // The page redraws everything once an episode is done: nothing waits for a first paint now.
+    // Nothing waits for a first paint once an episode is done: what still waited runs now.
     clearTimeout(this.firstPaintTimer);
+    const waiting = this.firstPaintDone ? [] : this.firstPaintCallbacks.splice(0);
     this.firstPaintCallbacks = [];
     this.firstPaintDone = true;
+    waiting.forEach((callback) => callback());
     const reasons = { terminated: "Finished", truncated: "Time limit reached", stopped: "Stopped" };
     this.setStatus(message.reason === "stopped" ? "stopped" : "done", `${reasons[message.reason]} after ${message.length} step${message.length === 1 ? "" : "s"}`);
     $("#episode-hint").textContent = this.frames.length

@@ -292,6 +292,11 @@ function wireFrontClicks(node, dims) {
   wired.add(node);
   node.on("plotly_click", (event) => onFrontClick(event, node, dims));
 }
+// Plotly's click carries the press (mousedown); a click is made on release. The release's time,
+// taken before Plotly handles it (on the cover Plotly lays over the page while the button is
+// down, hence the window), is when the person's wait begins.
+let lastRelease = null;
+window.addEventListener("pointerup", (event) => (lastRelease = event.timeStamp), true);
 
 function onFrontClick(event, node, dims) {
   // A tap has no "mouse leaves": without this the tooltip stays over the plot after it.
@@ -301,9 +306,12 @@ function onFrontClick(event, node, dims) {
   const pointer = event.event;
   const touch = pointer?.pointerType ? pointer.pointerType !== "mouse" : pointer?.sourceCapabilities?.firesTouchEvents !== false;
   if (touch || matchMedia("(hover: none)").matches) setTimeout(() => Plotly.Fx.unhover(node), 0);
-  // The pointer event's own time, so the latency measured includes Plotly's click handling.
+  // The release's own time (the press's where none was seen), so the latency measured includes
+  // Plotly's click handling.
   performance.clearMarks();
-  performance.mark("pcn:click", event.event?.timeStamp ? { startTime: event.event.timeStamp } : undefined);
+  const pressed = event.event?.timeStamp;
+  const clickedAt = lastRelease !== null && pressed !== undefined && lastRelease >= pressed ? lastRelease : pressed;
+  performance.mark("pcn:click", clickedAt ? { startTime: clickedAt } : undefined);
   let point = (event.points ?? []).find((p) => p.data?.meta === "front");
   // The last result's star (or an earlier query's ring) may sit on a dot: a click there means the dot.
   if (!point && dims === 2) point = frontPointUnder(event, node);
@@ -663,16 +671,23 @@ async function run(command) {
     return;
   }
   performance.mark("pcn:start-sent");
-  setViserTarget({ checkpoint, point: command.point ? command.point.index + 1 : null });
   state.sent += 1;
   state.shown = state.sent;
   $("#episode").dataset.fps = fps === null ? "" : String(fps);
-  updateUrl(command);
   episode.start({ desired, horizon: command.desired_horizon, fps });
   setRunning(true, "Running…");
   $("#result").hidden = true;
-  // The front's redraw (Plotly, tens of milliseconds) waits until the first step is on screen.
-  episode.afterFirstPaint(() => drawFront());
+  // What the person does not wait for waits until the first step is on screen: the front's redraw
+  // (Plotly, tens of milliseconds), the share link in the address bar (a same-document navigation,
+  // 5-15 ms of the renderer's main thread here) and the 3-D view's link.
+  const sent = state.sent;
+  episode.afterFirstPaint(() => {
+    if (sent === state.sent) {
+      updateUrl(command);
+      setViserTarget({ checkpoint, point: command.point ? command.point.index + 1 : null });
+    }
+    drawFront();
+  });
   performance.mark("pcn:run-end");
 }
 

@@ -24,6 +24,16 @@ export function el(tag, attrs = {}, ...children) {
 export const $ = (selector, root = document) => root.querySelector(selector);
 export const $$ = (selector, root = document) => [...root.querySelectorAll(selector)];
 
+// Number formatters by fraction digits: `toLocaleString` with options builds a new formatter on
+// every call, which made the scoreboard's numbers the largest script cost of a first step.
+const integerFormat = new Intl.NumberFormat("en-US");
+const fractionFormats = new Map();
+function fractionFormat(digits) {
+  let format = fractionFormats.get(digits);
+  if (!format) fractionFormats.set(digits, (format = new Intl.NumberFormat("en-US", { maximumFractionDigits: digits, minimumFractionDigits: 0 })));
+  return format;
+}
+
 /** A number for people: a few significant digits, a real minus sign, "—" for missing. */
 export function fmt(value, digits = 3) {
   if (value === null || value === undefined || Number.isNaN(value)) return "—";
@@ -32,8 +42,8 @@ export function fmt(value, digits = 3) {
   const magnitude = Math.abs(value);
   let text;
   if (magnitude !== 0 && (magnitude >= 1e6 || magnitude < 1e-3)) text = value.toExponential(2);
-  else if (Number.isInteger(value)) text = value.toLocaleString("en-US");
-  else text = value.toLocaleString("en-US", { maximumFractionDigits: Math.max(0, digits - Math.floor(Math.log10(magnitude || 1)) - 1), minimumFractionDigits: 0 });
+  else if (Number.isInteger(value)) text = integerFormat.format(value);
+  else text = fractionFormat(Math.max(0, digits - Math.floor(Math.log10(magnitude || 1)) - 1)).format(value);
   return text.replace(/^-/, "−");
 }
 

@@ -552,6 +552,39 @@ def test_the_first_step_and_first_frame_arrive_and_are_painted(page: Any, server
         assert result(page)["length"] == points[index]["length"]
 
 
+def test_a_click_is_timed_from_its_release_and_its_link_follows_the_first_paint(page: Any, server: Server) -> None:
+    """Plotly's click event carries the press; a person holding the button for a moment has not
+    clicked yet, so the latency mark takes the release's time. The share link, written only once the
+    first step is on screen (it is not what the person waits for), is in the address bar by the end."""
+    point = server.get(f"/api/checkpoints/{CCDST}/front")["points"][0]
+    open_explore(page)
+    page.evaluate(
+        """() => {
+          window.pressedAt = window.releasedAt = null;
+          addEventListener('pointerdown', (e) => (window.pressedAt = e.timeStamp), true);
+          addEventListener('pointerup', (e) => (window.releasedAt = e.timeStamp), true);
+        }"""
+    )
+    x, y = point_position(page, "front-plot", 0)
+    page.mouse.move(x, y)
+    page.wait_for_timeout(150)
+    page.mouse.down()
+    page.wait_for_timeout(300)
+    page.mouse.up()
+    shown = result(page)
+    assert shown["desired_return"] == pytest.approx(point["desired_return"], abs=1e-3)
+    timing = page.evaluate(
+        "() => ({ click: performance.getEntriesByName('pcn:click')[0].startTime, pressed: window.pressedAt, "
+        "released: window.releasedAt })"
+    )
+    assert timing["click"] == pytest.approx(timing["released"], abs=1e-3)
+    assert timing["click"] - timing["pressed"] >= 250
+    params = parse_qs(urlsplit(page.url).query)
+    assert params["checkpoint"] == [CCDST]
+    assert [float(v) for v in params["return"][0].split(",")] == pytest.approx(point["desired_return"], abs=1e-3)
+    assert params["seed"] == [str(shown["seed"])]
+
+
 def test_easy_to_follow_paces_by_the_episode_the_dot_will_run(page: Any, server: Server) -> None:
     api = server.get(f"/api/checkpoints/{CCDST}/front")
     points = api["points"]
