@@ -8,11 +8,17 @@ Training is the comparison's (`pcn compare` evaluates with the evaluation genera
 change training), so the final front is the comparison's for the same seed.
 
     .venv/bin/python bench/lander_landings.py --seeds 0,1,2,3,4,5,6,7,8,9 --steps 100000
+
+With `--eval-every N` the run is also evaluated along the way, and the table says at how many of
+those evaluations the greedy front held a landing; `--set FIELD=VALUE` (JSON values) changes the
+preset as `pcn compare --pcn-set` does, for instance `--set keep_best=true`, with which the final
+front is the kept evaluation's.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -24,12 +30,28 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 ENV_ID = "mo-lunar-lander-continuous-deterministic-v0"
 
 
-def run(seed: int, steps: int, cutoff: int | None = None) -> dict[str, float]:
+def run(
+    seed: int, steps: int, cutoff: int | None = None, eval_every: int = 0, overrides: dict[str, object] | None = None
+) -> dict[str, float]:
+    from agent.callbacks import Callback
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
-    config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=0, exploration_cutoff=cutoff)
-    trainer = PCNTrainer(config)
+    landings_along: list[int] = []
+
+    class Evaluations(Callback):
+        def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, object]]) -> None:
+            landings_along.append(sum(p["achieved_return"][0] > 0 for p in points))  # type: ignore[index]
+
+    config = preset_config(
+        ENV_ID,
+        total_timesteps=steps,
+        seed=seed,
+        eval_every=eval_every,
+        exploration_cutoff=cutoff,
+        **(overrides or {}),
+    )
+    trainer = PCNTrainer(config, callbacks=[Evaluations()])
     collected = [0]
     add = trainer.buffer.add
 
@@ -47,7 +69,11 @@ def run(seed: int, steps: int, cutoff: int | None = None) -> dict[str, float]:
         "buffer": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.episodes)),
         "commands": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.non_dominated())),
         "greedy": float(sum(p["achieved_return"][0] > 0 for p in result.front_points)),
+        "evaluations": float(len(landings_along)),
+        "evaluations_landing": float(sum(n > 0 for n in landings_along)),
         "expected_utility": result.metrics["expected_utility"],
+        "hypervolume": result.metrics["hypervolume"],
+        "fidelity": result.metrics["fidelity"],
         "seconds": time.perf_counter() - start,
     }
     trainer.close()
@@ -59,13 +85,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--exploration-cutoff", type=int, help="instead of the preset's (600,000)")
+    parser.add_argument("--eval-every", type=int, default=0, help="also evaluate every N steps (0: at the end only)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a preset field, JSON value")
     args = parser.parse_args(argv)
-    print("seed  episodes  landed while training  in the buffer  among the commands  greedy landings  EU")
+    overrides = {}
+    for item in args.set:
+        field, _, value = item.partition("=")
+        overrides[field.strip()] = json.loads(value)
+    print(
+        "seed  episodes  landed while training  in the buffer  among the commands  greedy landings  "
+        "evaluations landing  hypervolume  EU  fidelity  seconds"
+    )
     for seed in (int(s) for s in args.seeds.split(",")):
-        r = run(seed, args.steps, args.exploration_cutoff)
+        r = run(seed, args.steps, args.exploration_cutoff, args.eval_every, overrides)
         print(
             f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f}  {r['buffer']:>13.0f}  "
-            f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  {r['expected_utility']:.1f}",
+            f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  "
+            f"{r['evaluations_landing']:>10.0f} of {r['evaluations']:<6.0f}  {r['hypervolume']:.4g}  "
+            f"{r['expected_utility']:.1f}  {r['fidelity']:.2f}  {r['seconds']:.0f}",
             flush=True,
         )
     return 0
