@@ -271,16 +271,22 @@ def save_checkpoint(
         }
         CheckpointMeta.model_validate(full_meta)  # never write what could not be read back
         front = FrontFile.model_validate({"format_version": FORMAT_VERSION, "points": front_points})
-        (staging / META_FILE).write_text(json.dumps(full_meta, indent=2, allow_nan=False))
-        (staging / FRONT_FILE).write_text(json.dumps(front.model_dump(), indent=1, allow_nan=False))
-        for name in (WEIGHTS_FILE, META_FILE, FRONT_FILE):
-            (staging / name).chmod(0o644)  # safetensors writes 0600; the folder is meant to be shared
-        _durable(staging)
-        _move_into_place(staging, target)
+        _finish(staging, target, full_meta, front)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return target
+
+
+def _finish(staging: Path, target: Path, meta: dict[str, Any], front: FrontFile) -> None:
+    """Write checkpoint.json and front.json into the staging folder (weights already there), make the
+    files readable by others and durable, and put the folder at `target`."""
+    (staging / META_FILE).write_text(json.dumps(meta, indent=2, allow_nan=False))
+    (staging / FRONT_FILE).write_text(json.dumps(front.model_dump(), indent=1, allow_nan=False))
+    for name in (WEIGHTS_FILE, META_FILE, FRONT_FILE):
+        (staging / name).chmod(0o644)  # safetensors writes 0600; the folder is meant to be shared
+    _durable(staging)
+    _move_into_place(staging, target)
 
 
 def rewrite_front(path: str | Path, front_points: list[dict[str, Any]], metrics: dict[str, float | None]) -> Path:
@@ -302,10 +308,7 @@ def rewrite_front(path: str | Path, front_points: list[dict[str, Any]], metrics:
     staging = _sibling(target, "tmp")
     shutil.copytree(target, staging)
     try:
-        (staging / META_FILE).write_text(json.dumps(raw, indent=2, allow_nan=False))
-        (staging / FRONT_FILE).write_text(json.dumps(front.model_dump(), indent=1, allow_nan=False))
-        _durable(staging)
-        _move_into_place(staging, target)
+        _finish(staging, target, raw, front)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
