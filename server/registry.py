@@ -231,14 +231,17 @@ class CheckpointRegistry:
         in use then reaches its rollout one thread hop sooner."""
         if not ID_PATTERN.fullmatch(checkpoint_id):
             return None
+        return self._from_cache(checkpoint_id, self._signature(self.root / checkpoint_id))
+
+    def _from_cache(self, checkpoint_id: str, signature: Signature) -> Checkpoint | None:
+        """The cached load of `checkpoint_id` if it was made from files with `signature` (marked
+        most recently used), else None."""
         with self._lock:
             cached = self._loaded.get(checkpoint_id)
-        if cached is None or cached[0] != self._signature(self.root / checkpoint_id):
-            return None
-        with self._lock:
-            if checkpoint_id in self._loaded:
-                self._loaded.move_to_end(checkpoint_id)
-        return cached[1]
+            if cached is None or cached[0] != signature:
+                return None
+            self._loaded.move_to_end(checkpoint_id)
+            return cached[1]
 
     def load(self, checkpoint_id: str) -> Checkpoint:
         """The loaded checkpoint (cached until its files change); raises CheckpointNotFoundError or
@@ -251,11 +254,9 @@ class CheckpointRegistry:
         with self._lock:
             load_lock = self._load_locks.setdefault(checkpoint_id, threading.Lock())
         with load_lock:  # one load of each checkpoint at a time: no two threads hash the same weights
-            with self._lock:
-                cached = self._loaded.get(checkpoint_id)
-                if cached is not None and cached[0] == signature:
-                    self._loaded.move_to_end(checkpoint_id)
-                    return cached[1]
+            cached = self._from_cache(checkpoint_id, signature)
+            if cached is not None:
+                return cached
             try:
                 checkpoint = load_checkpoint(folder)
             except Exception as exc:
