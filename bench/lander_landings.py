@@ -18,7 +18,6 @@ front is the kept evaluation's.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -86,12 +85,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--exploration-cutoff", type=int, help="instead of the preset's (600,000)")
     parser.add_argument("--eval-every", type=int, default=0, help="also evaluate every N steps (0: at the end only)")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a preset field, JSON value")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="a preset field, as pcn compare --pcn-set"
+    )
     args = parser.parse_args(argv)
-    overrides = {}
-    for item in args.set:
-        field, _, value = item.partition("=")
-        overrides[field.strip()] = json.loads(value)
+    from agent.compare import parse_pcn_overrides
+
+    overrides = parse_pcn_overrides(args.set)
     print(
         "seed  episodes  landed while training  in the buffer  among the commands  greedy landings  "
         "evaluations landing  hypervolume  EU  fidelity  seconds"
