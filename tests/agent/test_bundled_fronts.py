@@ -35,10 +35,17 @@ def test_a_bundled_front_replays_exactly(name: str) -> None:
     assert [(p["desired_return"], p["desired_horizon"]) for p in replayed] == [
         (p["desired_return"], p["desired_horizon"]) for p in saved
     ]
+    # Each objective to 1% of the front's range on it. On the CPU that evaluated a front the replay is
+    # exact to float32 rounding (a front saved by training sums rewards in another order); on another
+    # CPU the network's last bits can differ (BLAS picks its kernels by the CPU): on an AMD EPYC,
+    # lunar-lander-landings' front, evaluated on an earlier machine, replays its 1,000-step episodes
+    # up to 0.44% of a range (0.5 of a shaping unit) away, in the same number of steps. An episode that went another
+    # way (a changed policy call did this once) ends at another step or differs by whole rewards.
+    returns = [p["achieved_return"] for p in saved]
+    tolerance = [max(1e-5, 0.01 * (max(column) - min(column))) for column in zip(*returns, strict=True)]
     for point, again in zip(saved, replayed, strict=True):
-        # to float32 rounding (a front saved by training sums rewards in another order); an episode
-        # that went another way differs by whole rewards
-        assert again["achieved_return"] == pytest.approx(point["achieved_return"], abs=1e-5), point["desired_return"]
-        assert again["length"] == point["length"]
+        assert again["length"] == point["length"], point["desired_return"]
+        for k, (value, expected) in enumerate(zip(again["achieved_return"], point["achieved_return"], strict=True)):
+            assert abs(value - expected) <= tolerance[k], (point["desired_return"], k, value, expected)
     metrics = json.loads((CHECKPOINTS / name / "checkpoint.json").read_text())["metrics"]
-    assert metrics["hypervolume"] == pytest.approx(evaluation["metrics"]["hypervolume"], rel=1e-6)
+    assert metrics["hypervolume"] == pytest.approx(evaluation["metrics"]["hypervolume"], rel=1e-3)
