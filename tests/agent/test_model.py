@@ -109,8 +109,11 @@ def test_bins_head_learns_one_of_two_actions_where_mse_learns_their_mean() -> No
     }
     greedy = {}
     for name, model in heads.items():
-        optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
-        for _ in range(1000 if name == "mixture" else 300):  # the likelihood converges slower
+        # The mixture's likelihood is trained slower and longer: at 1e-2 its likeliest component sat
+        # off both modes after 1,000 steps on 5 of 8 seeds (and after 3,000 on 4), which seed 0 turned
+        # into a failure on one CPU and not another; at 3e-3 for 3,000 steps all 8 were within 0.005.
+        optimiser = torch.optim.Adam(model.parameters(), lr=3e-3 if name == "mixture" else 1e-2)
+        for _ in range(3000 if name == "mixture" else 300):
             loss = model.loss(model(obs, desired, horizon), targets)
             optimiser.zero_grad()
             loss.backward()
