@@ -299,8 +299,9 @@ def test_checkpoint_picker_shows_the_four_objective_lander(view: ViserFrontView)
     varying = [name for k, name in enumerate(viewer.names) if np.ptp(values[:, k]) > 1e-9]
     if names[3] in varying:
         assert viewer.axes.colour == names[3]
-    else:
-        assert viewer.axes.colour in [name for name in varying if name not in names[:3]] or not varying
+    else:  # another dimension off the axes that varies, or none when only the axes' do
+        off_axes = [name for name in varying if name not in names[:3]]
+        assert viewer.axes.colour == (off_axes[0] if off_axes else NO_COLOUR)
     assert len(view.gui_returns) == 4
     assert len(view.point_handles) == len(viewer.checkpoint.front.points)
     assert "/environment/pad" in _live_nodes(view, "/environment/")
