@@ -263,7 +263,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "keep_best": True,
     },
     "mo-lunar-lander-continuous-deterministic-v0": {
-        "total_timesteps": 200_000,
+        # 300k steps, the landing target's budget: with the noise decayed within it, the best evaluation
+        # kept and the quantised bins head, 9 of 10 study seeds land, against 3 of 10 with the regression
+        # head and 4 of 10 with the mixture (docs/results.md, "Lunar lander at the target's budget").
+        "total_timesteps": 300_000,
         "learning_rate": 1e-3,  # grid: 0.001, 0.004
         "batch_size": 256,  # grid: 256, 64
         "hidden_dim": 256,  # grid: 64, 256
@@ -281,12 +284,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         # landings into the buffer, which Gaussian and pink noise did not (docs/results.md, runs A-F).
         "noise_strategy": "mix",
         "noise_start": 1.0,
-        "exploration_cutoff": 600_000,
+        # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
+        # comparison ran with, no seed landed while training; at 300k every seed does.
+        "exploration_cutoff": 300_000,
         "min_exploration_ratio": 0.05,
         "sample_by": "step",  # a 400-step landing weighs eight times a 50-step crash
         "front_fraction": 0.25,  # fit the front's episodes closely (tuned on seeds 10-12 at 100k steps)
         "eval_every": 20_000,
         "eval_max_points": 20,
+        # A landing is one evaluation's outcome (1-3 of a run's 15 evaluations hold one): keep the best.
+        "keep_best": True,
+        # A categorical over 21 bins per engine, the executed and stored actions quantised to the bins:
+        # every buffer episode is then one the greedy policy can repeat exactly, as with discrete actions,
+        # and a landing in the buffer is repeated where the regression head's small errors crash.
+        "action_head": "bins",
+        "quantize_actions": True,
+        "tanh_output": False,
     },
     "mo-mountaincarcontinuous-deterministic-v0": {
         "total_timesteps": 200_000,
