@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--steps", type=int, default=100_000)
-    parser.add_argument("--exploration-cutoff", type=int, help="instead of the preset's (600,000)")
+    parser.add_argument("--exploration-cutoff", type=int, help="instead of the preset's (agent/config.py)")
     parser.add_argument("--eval-every", type=int, default=0, help="also evaluate every N steps (0: at the end only)")
     parser.add_argument(
         "--set", action="append", default=[], metavar="FIELD=VALUE", help="a preset field, as pcn compare --pcn-set"
