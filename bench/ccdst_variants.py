@@ -11,8 +11,11 @@ the last evaluation's and the mean of the 10. Variants:
 - ``admit-unclipped``: ``preset`` with that admission rule.
 
 The admission rule is an ablation that did not help, so it lives here and not in the agent.
+`--set FIELD=VALUE` (JSON values) changes the variant's configuration further, as `pcn compare
+--pcn-set` does.
 
     .venv/bin/python bench/ccdst_variants.py --variant admit --seeds 0,1,2
+    .venv/bin/python bench/ccdst_variants.py --seeds 0,1,2 --set 'action_head="bins"' --set quantize_actions=true
 """
 
 from __future__ import annotations
@@ -58,14 +61,16 @@ class Evaluations(Callback):
         self.ratios.append(metrics["hypervolume_ratio"])
 
 
-def run(variant: str, seed: int, steps: int) -> tuple[float, float, float]:
+def run(
+    variant: str, seed: int, steps: int, settings: dict[str, Any] | None = None
+) -> tuple[float, float, float]:
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
     previous = {"tanh_output": True, "clip_targets": True}
-    overrides = previous if variant in ("previous", "admit") else {}
+    overrides = {**(previous if variant in ("previous", "admit") else {}), **(settings or {})}
     config = preset_config(
-        "ccdst-v0", total_timesteps=steps, seed=seed, eval_every=steps // 10, keep_best=True, **overrides
+        "ccdst-v0", **{"total_timesteps": steps, "seed": seed, "eval_every": steps // 10, "keep_best": True, **overrides}
     )
     evaluations = Evaluations()
     trainer = PCNTrainer(config, [evaluations])
@@ -82,10 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variant", choices=VARIANTS, default="preset")
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="a preset field, as pcn compare --pcn-set"
+    )
     args = parser.parse_args(argv)
+    from agent.compare import parse_pcn_overrides
+
+    settings = parse_pcn_overrides(args.set)
     rows = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        kept, last, mean = run(args.variant, seed, args.steps)
+        kept, last, mean = run(args.variant, seed, args.steps, settings)
         rows.append((kept, last, mean))
         summary = f"kept {kept:.3f}  last {last:.3f}  mean of evaluations {mean:.3f}"
         print(f"{args.variant} seed {seed}: {summary}", flush=True)
