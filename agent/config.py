@@ -255,6 +255,12 @@ PRESETS: dict[str, dict[str, Any]] = {
         # only approaches, and the fronts' misses fall on the cheap side more often.
         "tanh_output": False,
         "clip_targets": False,
+        # The quantised bins head (21 headings from 0 to 1, the bounds among them): every stored episode is
+        # one the greedy policy replays exactly, so the front no longer swings with the network's last bits
+        # (docs/results.md, "CCDST: the quantised bins head"): 0.99 of the true hypervolume on average along
+        # training, against 0.92 with the linear regression head.
+        "action_head": "bins",
+        "quantize_actions": True,
         "noise_strategy": "gaussian",  # the thesis used N(0, 1) * 0.1 added to the action
         "noise_start": 0.1,
         "eval_every": 5_000,

@@ -56,21 +56,26 @@ class AdmittingBuffer(EpisodeBuffer):
 class Evaluations(Callback):
     def __init__(self) -> None:
         self.ratios: list[float] = []
+        self.fidelities: list[float] = []
 
     def on_evaluation(self, step: int, metrics: dict[str, float], points: list[Any]) -> None:
         self.ratios.append(metrics["hypervolume_ratio"])
+        self.fidelities.append(metrics["fidelity"])
 
 
 def run(
     variant: str, seed: int, steps: int, settings: dict[str, Any] | None = None
-) -> tuple[float, float, float]:
+) -> tuple[float, float, float, float, float]:
+    """The kept, last and mean hypervolume / true of a run's evaluations, then the kept evaluation's
+    fidelity and the mean fidelity of them all."""
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
     previous = {"tanh_output": True, "clip_targets": True}
     overrides = {**(previous if variant in ("previous", "admit") else {}), **(settings or {})}
     config = preset_config(
-        "ccdst-v0", **{"total_timesteps": steps, "seed": seed, "eval_every": steps // 10, "keep_best": True, **overrides}
+        "ccdst-v0",
+        **{"total_timesteps": steps, "seed": seed, "eval_every": steps // 10, "keep_best": True, **overrides},
     )
     evaluations = Evaluations()
     trainer = PCNTrainer(config, [evaluations])
@@ -79,7 +84,14 @@ def run(
     result = trainer.train()
     trainer.close()
     ratios = evaluations.ratios
-    return result.metrics["hypervolume_ratio"], ratios[-1], float(np.mean(ratios))
+    kept = result.metrics
+    return (
+        kept["hypervolume_ratio"],
+        ratios[-1],
+        float(np.mean(ratios)),
+        kept["fidelity"],
+        float(np.mean(evaluations.fidelities)),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,14 +108,17 @@ def main(argv: list[str] | None = None) -> int:
     settings = parse_pcn_overrides(args.set)
     rows = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        kept, last, mean = run(args.variant, seed, args.steps, settings)
-        rows.append((kept, last, mean))
+        kept, last, mean, fidelity, mean_fidelity = run(args.variant, seed, args.steps, settings)
+        rows.append((kept, last, mean, fidelity, mean_fidelity))
         summary = f"kept {kept:.3f}  last {last:.3f}  mean of evaluations {mean:.3f}"
-        print(f"{args.variant} seed {seed}: {summary}", flush=True)
+        print(
+            f"{args.variant} seed {seed}: {summary}  fidelity kept {fidelity:.2f}, mean {mean_fidelity:.2f}", flush=True
+        )
     table = np.array(rows)
     print(
         f"{args.variant}, {len(rows)} seeds: kept {table[:, 0].mean():.3f} +- {table[:, 0].std():.3f}  "
-        f"last {table[:, 1].mean():.3f}  mean of evaluations {table[:, 2].mean():.3f}"
+        f"last {table[:, 1].mean():.3f}  mean of evaluations {table[:, 2].mean():.3f}  "
+        f"fidelity kept {np.median(table[:, 3]):.2f} (median), mean {table[:, 4].mean():.2f}"
     )
     return 0
 

@@ -38,6 +38,13 @@ def ccdst_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return train_checkpoint(tmp_path_factory.mktemp("ckpt") / "ccdst-tiny", "ccdst-v0", 1_500)
 
 
+@pytest.fixture(scope="session")
+def ccdst_mse_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A ccdst-v0 checkpoint with the thesis's regression head (the only head of format version 1)."""
+    out = tmp_path_factory.mktemp("ckpt") / "ccdst-mse"
+    return train_checkpoint(out, "ccdst-v0", 600, action_head="mse", quantize_actions=False)
+
+
 # Tiny real trainings shared by the server, viser and browser suites: trained once per session with
 # the real `pcn train` (CCDST and the 4-objective lunar lander, side by side), then copied into each
 # suite's own folder so no suite sees another's additions.

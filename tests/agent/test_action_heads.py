@@ -25,7 +25,13 @@ def _inputs(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("head", ["bins", "mixture"])
 def test_a_head_trains_saves_and_loads_with_identical_actions(head: str, tmp_path: Path) -> None:
     config = preset_config(
-        "ccdst-v0", total_timesteps=600, seed=0, eval_every=0, action_head=head, normalize_observations=True
+        "ccdst-v0",
+        total_timesteps=600,
+        seed=0,
+        eval_every=0,
+        action_head=head,
+        quantize_actions=False,
+        normalize_observations=True,
     )
     trainer = PCNTrainer(config)
     result = trainer.train()
@@ -55,7 +61,9 @@ def test_a_head_trains_saves_and_loads_with_identical_actions(head: str, tmp_pat
 
 
 def test_bins_actions_are_bin_values_refined_within_the_bounds(tmp_path: Path) -> None:
-    trainer = PCNTrainer(preset_config("ccdst-v0", total_timesteps=300, seed=3, eval_every=0, action_head="bins"))
+    trainer = PCNTrainer(
+        preset_config("ccdst-v0", total_timesteps=300, seed=3, eval_every=0, action_head="bins", quantize_actions=False)
+    )
     trainer.train()
     values = trainer.model.bin_values.numpy()
     np.testing.assert_allclose(values[0], np.linspace(0.0, 1.0, DEFAULT_ACTION_BINS), atol=1e-7)
@@ -69,9 +77,9 @@ def test_bins_actions_are_bin_values_refined_within_the_bounds(tmp_path: Path) -
     trainer.close()
 
 
-def test_version_1_checkpoints_load_with_the_regression_head(ccdst_checkpoint: Path, tmp_path: Path) -> None:
+def test_version_1_checkpoints_load_with_the_regression_head(ccdst_mse_checkpoint: Path, tmp_path: Path) -> None:
     old = tmp_path / "v1"
-    shutil.copytree(ccdst_checkpoint, old)
+    shutil.copytree(ccdst_mse_checkpoint, old)
     meta_path, front_path = old / "checkpoint.json", old / "front.json"
     meta = json.loads(meta_path.read_text())
     meta["format_version"] = 1
@@ -115,4 +123,4 @@ def test_quantized_bins_store_and_act_on_bin_values_only() -> None:
     assert trainer.model.spec.quantized
     trainer.close()
     with pytest.raises(ValueError, match="quantize_actions needs the bins head"):
-        PCNTrainer(preset_config("ccdst-v0", total_timesteps=10, quantize_actions=True))
+        PCNTrainer(preset_config("ccdst-v0", total_timesteps=10, action_head="mse", quantize_actions=True))

@@ -116,7 +116,7 @@ def test_boolean_flags_follow_the_preset_unless_given() -> None:
     )  # on where the Box is finite
     assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").clip_targets is True
     assert config("--env", "ccdst-v0", "--no-tanh").tanh_output is False
-    assert config("--env", "ccdst-v0", "--tanh").tanh_output is True
+    assert config("--env", "ccdst-v0", "--action-head", "mse", "--no-quantize-actions", "--tanh").tanh_output is True
     assert config("--env", "ccdst-v0", "--no-clip-targets").clip_targets is False
     assert config("--env", "ccdst-v0").command_per_episode is True
     assert config("--env", "ccdst-v0", "--no-command-per-episode").command_per_episode is False

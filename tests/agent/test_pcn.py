@@ -16,7 +16,12 @@ from agent.pcn import PCNTrainer
 
 
 def tiny_trainer(steps: int = 300, seed: int = 0, **overrides: object) -> PCNTrainer:
-    return PCNTrainer(preset_config("ccdst-v0", total_timesteps=steps, seed=seed, eval_every=0, **overrides))
+    """A CCDST trainer with the regression head: these tests' figures were measured with it (the
+    preset's quantised bins head is tested in test_action_heads.py)."""
+    head = {"action_head": "mse", "quantize_actions": False}
+    return PCNTrainer(
+        preset_config("ccdst-v0", **{"total_timesteps": steps, "seed": seed, "eval_every": 0, **head, **overrides})
+    )
 
 
 def test_collection_is_lock_step_one_forward_pass_per_step() -> None:
@@ -214,7 +219,15 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     from agent.callbacks import StoreCallback
     from agent.store import RunStore
 
-    config = preset_config("ccdst-v0", total_timesteps=1_500, seed=1, eval_every=150, keep_best=True)
+    config = preset_config(
+        "ccdst-v0",
+        total_timesteps=1_500,
+        seed=1,
+        eval_every=150,
+        keep_best=True,
+        action_head="mse",  # the figures below were measured with the regression head
+        quantize_actions=False,
+    )
     store = RunStore(tmp_path / "store.sqlite")
     run_id = store.create_run("ccdst-v0", config.to_dict())
     trainer = PCNTrainer(config, [Record(), StoreCallback(store, run_id)])

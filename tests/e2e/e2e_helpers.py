@@ -93,6 +93,13 @@ _POINT_POSITION = """
 """
 
 
+def own_dots(points: list[dict[str, Any]]) -> list[int]:
+    """The indices of the front points no other point shares its outcome with: a click on a shared
+    dot runs whichever of them Plotly draws on top (two commands of a tiny run can reach one treasure)."""
+    outcomes = [tuple(p["achieved_return"]) for p in points]
+    return [i for i, outcome in enumerate(outcomes) if outcomes.count(outcome) == 1]
+
+
 def point_position(page: Any, plot_id: str, index: int, meta: str = "front") -> tuple[float, float]:
     """Where point `index` of a 2-D front plot is on the page."""
     position = page.evaluate(_POINT_POSITION, [plot_id, meta, index, "xaxis", "yaxis", 0, 1])

@@ -14,6 +14,7 @@ from e2e_helpers import (
     Server,
     click_point,
     front_pixels,
+    own_dots,
     point_position,
     result,
     save_screenshot,
@@ -54,7 +55,7 @@ def test_front_shows_every_point_of_the_checkpoint(page: Any, server: Server) ->
 def test_clicking_a_point_runs_its_episode_and_matches_the_server(page: Any, server: Server, screenshots: Path) -> None:
     api = server.get(f"/api/checkpoints/{CCDST}/front")
     open_explore(page)
-    index = max(range(len(api["points"])), key=lambda i: api["points"][i]["desired_horizon"])
+    index = max(own_dots(api["points"]), key=lambda i: api["points"][i]["desired_horizon"])
     point = api["points"][index]
     click_point(page, point_position(page, "front-plot", index))
 

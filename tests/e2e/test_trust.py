@@ -13,7 +13,7 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 import pytest
-from e2e_helpers import CCDST, LANDER, Server, click_point, point_position, result
+from e2e_helpers import CCDST, LANDER, Server, click_point, own_dots, point_position, result
 
 pytestmark = pytest.mark.e2e
 
@@ -60,7 +60,7 @@ def test_a_clicked_dot_is_judged_against_the_dot_not_its_command(page: Any, serv
     points = api["points"]
     open_explore(page)
     page.select_option("#speed", "max")
-    index = max(range(len(points)), key=lambda i: points[i]["desired_horizon"])
+    index = max(own_dots(points), key=lambda i: points[i]["desired_horizon"])
     point = points[index]
     click_point(page, point_position(page, "front-plot", index))
     shown = result(page)
