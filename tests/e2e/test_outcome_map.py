@@ -68,6 +68,10 @@ def number(text: str) -> float:
 
 def hovered(page: Any, position: tuple[float, float]) -> dict[str, Any]:
     """What the page shows on hovering a cell: the achieved values and the episode's length."""
+    # Off the plot first, until the last cell's label is gone: read at once after a move, the label
+    # can still be the previous cell's (Plotly redraws the hover on its next frame).
+    page.mouse.move(1, 1)
+    page.wait_for_function("() => !document.querySelector('#map-plot .hoverlayer .hovertext')")
     page.mouse.move(*position)
     label = page.locator("#map-plot .hoverlayer .hovertext").first
     label.wait_for(state="visible")
