@@ -74,6 +74,12 @@ class PCNConfig:
     percent of the buffer, so with 0 (the original PCN) its episodes are fitted no better than any
     other; in a deterministic environment a close fit of a front episode is what lets the greedy
     policy conditioned on its return repeat it."""
+    polish_updates: int = 0
+    """Gradient steps on the evaluated commands' own episodes (the buffer's non-dominated ones, every
+    stored step equally likely) before each evaluation, in the training network (0: off). Asked the
+    return of a front episode, a deterministic environment repeats it only where the network
+    reproduces that episode's actions step after step; these steps fit them closely, so the evaluated
+    (and kept, and saved) network delivers the front it shows."""
     ema_decay: float = 0.0
     """Decay of an exponential moving average of the weights, which then acts everywhere outside the
     gradient step: collection, evaluation and the saved checkpoint (0: off, the network itself acts).
@@ -180,6 +186,8 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
+        if self.polish_updates < 0:
+            raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
         if self.keep_evaluations < 0:
             raise ValueError(f"keep_evaluations must be >= 0, got {self.keep_evaluations}")
         if self.eval_command_samples < 0:

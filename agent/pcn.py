@@ -316,12 +316,16 @@ class PCNTrainer:
         return np.where(greedy, out.argmax(axis=1), sampled)
 
     # ------------------------------------------------------------------ learning
-    def update(self) -> float:
-        """One gradient step on a batch of (episode, timestep) pairs; returns the loss."""
+    def update(self, polish: bool = False) -> float:
+        """One gradient step on a batch of (episode, timestep) pairs; returns the loss. With `polish`,
+        the batch comes from the non-dominated episodes alone, every step of them equally likely."""
         config = self.config
-        batch = self.buffer.sample(
-            config.batch_size, self.rng, by_step=config.sample_by == "step", front_fraction=config.front_fraction
-        )
+        if polish:
+            batch = self.buffer.sample(config.batch_size, self.rng, by_step=True, front_fraction=1.0)
+        else:
+            batch = self.buffer.sample(
+                config.batch_size, self.rng, by_step=config.sample_by == "step", front_fraction=config.front_fraction
+            )
         prediction = self.model(
             torch.from_numpy(batch.observations),
             torch.from_numpy(batch.desired_returns),
@@ -384,6 +388,9 @@ class PCNTrainer:
         return is non-dominated among all achieved returns (and new) join the front.
         """
         commands = self.evaluation_commands()
+        if self.config.polish_updates and self.restored is None:
+            for _ in range(self.config.polish_updates):
+                self.update(polish=True)
         # The collection environments are idle between iterations: the rollouts run as many at a time
         # in lock-step (one forward pass per step), with the results of one after the other.
         points = evaluate_commands(self.policy, self.envs, commands, self._evaluation_seeds(len(commands)))

@@ -30,6 +30,7 @@ def test_every_preset_is_a_valid_config(env_id: str) -> None:
         ({"gamma": 1.5}, "gamma must be in [0, 1]"),
         ({"eval_command_samples": -1}, "eval_command_samples must be >= 0, got -1"),
         ({"front_fraction": 1.5}, "front_fraction must be in [0, 1], got 1.5"),
+        ({"polish_updates": -1}, "polish_updates must be >= 0, got -1"),
         ({"ema_decay": 1.0}, "ema_decay must be in [0, 1), got 1.0"),
         ({"learning_rate": 0.0}, "learning_rate must be positive"),
     ],

@@ -88,6 +88,27 @@ def test_front_fraction_fits_the_front_episodes_closer() -> None:
     assert errors[1.0] < 0.25 * errors[0.0]
 
 
+def test_polishing_fits_the_front_before_each_evaluation_and_delivers_more_of_it() -> None:
+    # the same seed, buffer and first updates; one trainer polishes on the front before evaluating
+    results = {}
+    for polish in (0, 400):
+        trainer = tiny_trainer(polish_updates=polish)
+        for _ in range(4):
+            trainer.collect(trainer.num_envs, commands=None)
+        trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
+        for _ in range(100):
+            trainer.update()
+        before = _front_error(trainer)
+        metrics, _ = trainer.evaluate()
+        results[polish] = (before, _front_error(trainer), metrics["fidelity"])
+        trainer.close()
+    (before0, after0, fidelity0), (before1, after1, fidelity1) = results[0], results[400]
+    assert before0 == before1 and after0 == before0  # evaluating alone changes nothing
+    # measured: the front's squared error 0.047 before, 0.006 polished; 2 of 5 commands delivered, then 3
+    assert after1 < 0.2 * before1
+    assert fidelity1 > fidelity0
+
+
 def test_a_moving_average_of_the_weights_acts_and_is_saved(tmp_path: Path) -> None:
     trainer = tiny_trainer(ema_decay=0.75)
     trainer.collect(trainer.num_envs, commands=None)
