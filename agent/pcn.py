@@ -32,6 +32,7 @@ from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
 from agent.objectives import objective_names
+from agent.optim import FusedAdam
 
 logger = logging.getLogger(__name__)
 
@@ -161,10 +162,9 @@ class PCNTrainer:
             quantized=bins and config.quantize_actions,
         )
         self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
-        # fused Adam is a third faster than the default for these small CPU networks
-        self.optimizer = torch.optim.Adam(
-            self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay, fused=True
-        )
+        # torch's fused Adam kernel, called directly (agent/optim.py): the same steps as
+        # torch.optim.Adam(fused=True), without its 1.4 s import of torch._dynamo or per-step hooks
+        self.optimizer = FusedAdam(self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
         # With ema_decay > 0 an exponential moving average of the weights acts (collects, is evaluated
         # and is saved); the gradient steps update self.model and the average follows it.
         self.acting_model = self.model

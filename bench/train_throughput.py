@@ -2,7 +2,9 @@
 
 Runs, one after the other in one process, on the deterministic continuous lunar lander with the same
 hyperparameters (batch 256, hidden 64, 20 warm-up episodes, 10 episodes and 50 updates per
-iteration, buffer 100, one torch thread) and the same step budget:
+iteration, buffer 100, one torch thread, a linear action head trained by MSE as morl-baselines'
+is; `--head preset` gives this PCN the lander preset's quantised bins head instead) and the same
+step budget:
 
 1. random-action stepping of the environment (the ceiling for any learner);
 2. this PCN (`agent.pcn.PCNTrainer`; one evaluation at the end, included in the time);
@@ -58,6 +60,14 @@ HYPER = {
 MAX_RETURN = [100.0, 150.0, 0.0, 0.0]
 SCALING = [0.01, 0.01, 0.01, 0.01, 0.001]
 REF_POINT = [-101.0, -1001.0, -101.0, -101.0]
+HEADS = {
+    # morl-baselines' continuous PCN: a linear output trained by MSE, no bound (like for like)
+    "mse": {"action_head": "mse", "tanh_output": False, "quantize_actions": False},
+    # the lander preset's: a categorical per action dimension over 21 bins, cross-entropy, quantised
+    "preset": {"action_head": "bins", "tanh_output": False, "quantize_actions": True},
+}
+HEAD = dict(HEADS["mse"])
+"""This PCN's action head in the runs (`--head`)."""
 
 
 def random_stepping(steps: int, seed: int) -> float:
@@ -93,6 +103,7 @@ def this_pcn(steps: int, seed: int) -> float:
         front_fraction=0.0,
         torch_threads=1,
         **HYPER,
+        **HEAD,
     )
     trainer = PCNTrainer(config)
     start = time.perf_counter()
@@ -163,10 +174,15 @@ def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:
         "front-fraction": 0.0,
         "torch-threads": 1,
         **{name.replace("_", "-"): value for name, value in HYPER.items()},
+        "action-head": HEAD["action_head"],
         "out": out,
     }
+    switches = [
+        "--tanh-output" if HEAD["tanh_output"] else "--no-tanh-output",
+        "--quantize-actions" if HEAD["quantize_actions"] else "--no-quantize-actions",
+    ]
     pcn = Path(sys.executable).with_name("pcn")
-    return [str(pcn), "train", *[f"--{k}={v}" for k, v in flags.items()], "--no-store", "--no-progress"]
+    return [str(pcn), "train", *[f"--{k}={v}" for k, v in flags.items()], *switches, "--no-store", "--no-progress"]
 
 
 def timed_process(argv: list[str]) -> tuple[float, float]:
@@ -222,20 +238,40 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="runs per contender (seeds 0..repeats-1)")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument("--whole-process", action="store_true", help="time fresh processes, start to exit")
+    parser.add_argument(
+        "--head",
+        choices=sorted(HEADS),
+        default="mse",
+        help="this PCN's action head: mse, morl-baselines' own (default), or preset, the lander preset's bins",
+    )
     parser.add_argument("--child-morl", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    HEAD.update(HEADS[args.head])
     if args.child_morl:  # one run of morl-baselines' PCN as shipped, for --whole-process
         morl_baselines_pcn(args.steps, args.seed, training_only=False)
         return
     if args.whole_process:
-        print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, whole processes", flush=True)
-        figures = {"steps": args.steps, "repeats": args.repeats, **whole_processes(args.steps, args.repeats)}
+        print(
+            f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, whole processes, "
+            f"this PCN's head: {args.head}",
+            flush=True,
+        )
+        figures = {
+            "head": args.head,
+            "steps": args.steps,
+            "repeats": args.repeats,
+            **whole_processes(args.steps, args.repeats),
+        }
         if args.json:
             args.json.write_text(json.dumps(figures, indent=2))
         return
-    print(f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, torch threads 1", flush=True)
+    print(
+        f"{ENV_ID}, {args.steps} steps per run, {args.repeats} runs each, torch threads 1, "
+        f"this PCN's head: {args.head}",
+        flush=True,
+    )
     random_rate = measure("random-action stepping", random_stepping, args.steps, args.repeats)
     ours = measure("pcn-explorer PCN", this_pcn, args.steps, args.repeats)
     theirs = measure(
@@ -261,6 +297,7 @@ def main() -> None:
     print(f"ratio pcn-explorer / random stepping:                  {ratios['ours_vs_random_stepping']:.2f}")
     if args.json:
         figures = {
+            "head": args.head,
             "steps": args.steps,
             "repeats": args.repeats,
             "random": random_rate,
