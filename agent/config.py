@@ -343,6 +343,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         # front's episodes, the front's fastest climb went from 368 steps to 72 (seed 0, 100k steps).
         "normalize_observations": True,
         "front_fraction": 0.25,
+        # 2,000 steps on the front's own episodes before each evaluation: the median of seeds 1-5 delivers
+        # 0.93 of its commands at 100k steps (0.73-1.00), against 0.73 without (0.00-0.90; docs/results.md,
+        # "Polishing on the front").
+        "polish_updates": 2000,
     },
 }
 # The stochastic originals train with the same settings as their deterministic variants.

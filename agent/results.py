@@ -38,6 +38,9 @@ ALGORITHM_LABELS = {
     # variants of this PCN's preset (`pcn compare --pcn-set ... --name NAME`)
     "pcn-norm": "pcn-explorer PCN, normalised observations, a quarter of each batch from the front",
     "pcn-norm-binsq": "pcn-explorer PCN, as pcn-norm with the quantized bins head",
+    "pcn-polish": "pcn-explorer PCN, as pcn-norm, 500 polishing steps on the front before each evaluation",
+    "pcn-polish2k": "pcn-explorer PCN, as pcn-norm, 2,000 polishing steps on the front before each evaluation",
+    "pcn-polish-binsq": "pcn-explorer PCN, as pcn-polish with the quantized bins head",
     "pcn-greedy10": "pcn-explorer PCN, 10 of each iteration's 50 episodes greedy",
     "pcn-greedy2": "pcn-explorer PCN, 2 of each iteration's 10 episodes greedy",
     "pcn-greedy3": "pcn-explorer PCN, 3 of each iteration's 10 episodes greedy",
