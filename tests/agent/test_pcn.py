@@ -71,15 +71,22 @@ def _front_error(trainer: PCNTrainer) -> float:
     return float(np.mean((predicted - actions) ** 2))
 
 
+def fixed_random_buffer_trainer(**overrides: object) -> PCNTrainer:
+    """A tiny CCDST trainer holding 40 random episodes (5 of them non-dominated) that are never pruned;
+    the same seed gives the same buffer and initial weights whatever the overrides."""
+    trainer = tiny_trainer(**overrides)
+    for _ in range(4):
+        trainer.collect(trainer.num_envs, commands=None)
+    trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
+    assert len(trainer.buffer.non_dominated()) == 5 and len(trainer.buffer) == 40
+    return trainer
+
+
 def test_front_fraction_fits_the_front_episodes_closer() -> None:
     # the same seed, so the same random buffer and initial weights; only the batches differ
     errors = {}
     for fraction in (0.0, 1.0):
-        trainer = tiny_trainer(front_fraction=fraction)
-        for _ in range(4):
-            trainer.collect(trainer.num_envs, commands=None)
-        trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
-        assert len(trainer.buffer.non_dominated()) == 5 and len(trainer.buffer) == 40
+        trainer = fixed_random_buffer_trainer(front_fraction=fraction)
         for _ in range(300):
             trainer.update()
         errors[fraction] = _front_error(trainer)
@@ -92,10 +99,7 @@ def test_polishing_fits_the_front_before_each_evaluation_and_delivers_more_of_it
     # the same seed, buffer and first updates; one trainer polishes on the front before evaluating
     results = {}
     for polish in (0, 400):
-        trainer = tiny_trainer(polish_updates=polish)
-        for _ in range(4):
-            trainer.collect(trainer.num_envs, commands=None)
-        trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
+        trainer = fixed_random_buffer_trainer(polish_updates=polish)
         for _ in range(100):
             trainer.update()
         before = _front_error(trainer)
