@@ -80,6 +80,11 @@ class PCNConfig:
     return of a front episode, a deterministic environment repeats it only where the network
     reproduces that episode's actions step after step; these steps fit them closely, so the evaluated
     (and kept, and saved) network delivers the front it shows."""
+    eval_episodes_to_buffer: bool = False
+    """The evaluations' greedy rollouts join the buffer as episodes (their steps charged to the
+    budget, as `keep_best` charges them), so the front can hold outcomes of the network's own
+    greedy actions, which a network fits far more closely than exploration noise, beside the
+    exploring episodes."""
     ema_decay: float = 0.0
     """Decay of an exponential moving average of the weights, which then acts everywhere outside the
     gradient step: collection, evaluation and the saved checkpoint (0: off, the network itself acts).

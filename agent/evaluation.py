@@ -59,15 +59,26 @@ def run_episode(
     return np.asarray(accrued, dtype=np.float64), length
 
 
+@dataclass
+class Trajectory:
+    """One rollout's steps: the observations acted on, the actions taken and the rewards, (T, ...)."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+
+
 def run_episodes(
     policy: ActingPolicy,
     envs: Sequence[gym.Env],
     jobs: Sequence[tuple[np.ndarray, float, int | None]],
     max_steps: int | None = None,
+    trajectories: list[Trajectory] | None = None,
 ) -> list[tuple[np.ndarray, int]]:
     """`run_episode` for each (desired return, desired horizon, seed) job, up to `len(envs)` of them at
     a time in lock-step through `rollout_batch` (one policy call per step for the episodes still
-    running). Each result is exactly what `run_episode` gives the job on one of the environments."""
+    running). Each result is exactly what `run_episode` gives the job on one of the environments.
+    Given a `trajectories` list, each job's steps are appended to it, in the order of the jobs."""
     if not envs:
         raise ValueError("run_episodes needs at least one environment")
     commands = [validate_command(desired, horizon, policy.reward_dim) for desired, horizon, _ in jobs]
@@ -75,14 +86,26 @@ def run_episodes(
     for start in range(0, len(jobs), len(envs)):
         chunk = range(start, min(start + len(envs), len(jobs)))
         finished: dict[int, tuple[np.ndarray, int]] = {}
+        steps: dict[int, list[Any]] = {i: [] for i in range(len(chunk))}
         batch = rollout_batch(
             policy, envs[: len(chunk)], [commands[j] for j in chunk], [jobs[j][2] for j in chunk], max_steps
         )
         for records in batch:
             for i, record in records:
+                if trajectories is not None:
+                    steps[i].append(record)
                 if record.done:
                     finished[i] = (np.asarray(record.accrued_return, dtype=np.float64), record.t + 1)
         results += [finished[i] for i in range(len(chunk))]
+        if trajectories is not None:
+            for i in range(len(chunk)):
+                trajectories.append(
+                    Trajectory(
+                        np.stack([r.observation for r in steps[i]]).astype(np.float32),
+                        np.stack([np.asarray(r.action) for r in steps[i]]),
+                        np.stack([np.asarray(r.reward, dtype=np.float64) for r in steps[i]]),
+                    )
+                )
     return results
 
 
@@ -120,12 +143,16 @@ def evaluate_commands(
     commands: Sequence[Command],
     seeds: Sequence[Sequence[int | None]] | Sequence[int | None],
     max_steps: int | None = None,
+    trajectories: list[Trajectory] | None = None,
 ) -> list[FrontPoint]:
     """One `FrontPoint` per command. `seeds` is either one list of seeds used for every command
     (`[0]`: one rollout from seed 0 each, as `pcn compare` does) or one list per command. Given
     several environments, the rollouts run that many at a time in lock-step (`run_episodes`), with
-    the same results as one after the other on one."""
+    the same results as one after the other on one. Given a `trajectories` list, every rollout's
+    steps are appended to it (command by command, seed by seed)."""
     per_command = _seeds_per_command(seeds, len(commands))
+    if trajectories is not None and isinstance(env, gym.Env):
+        env = [env]  # the lock-step path records the steps; on one environment it is the same rollouts
     if isinstance(env, gym.Env):
         return [
             evaluate_command(policy, env, desired_return, desired_horizon, command_seeds, max_steps)
@@ -139,7 +166,7 @@ def evaluate_commands(
         for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)
         for seed in command_seeds
     ]
-    episodes = iter(run_episodes(policy, env, jobs, max_steps))
+    episodes = iter(run_episodes(policy, env, jobs, max_steps, trajectories))
     return [
         _front_point(desired_return, desired_horizon, [next(episodes) for _ in command_seeds])
         for (desired_return, desired_horizon), command_seeds in zip(commands, per_command, strict=True)

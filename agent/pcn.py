@@ -27,7 +27,7 @@ from agent.buffer import EpisodeBuffer, crowding_distance, non_dominated_mask
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
-from agent.evaluation import Scorer, evaluate_commands, point_dicts
+from agent.evaluation import Scorer, Trajectory, evaluate_commands, point_dicts
 from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
@@ -393,10 +393,17 @@ class PCNTrainer:
                 self.update(polish=True)
         # The collection environments are idle between iterations: the rollouts run as many at a time
         # in lock-step (one forward pass per step), with the results of one after the other.
-        points = evaluate_commands(self.policy, self.envs, commands, self._evaluation_seeds(len(commands)))
+        recorded: list[Trajectory] | None = [] if self.config.eval_episodes_to_buffer else None
+        points = evaluate_commands(
+            self.policy, self.envs, commands, self._evaluation_seeds(len(commands)), trajectories=recorded
+        )
         sampled_commands = self.sampled_commands(commands)
         sampled = evaluate_commands(
-            self.policy, self.envs, sampled_commands, self._evaluation_seeds(len(sampled_commands))
+            self.policy,
+            self.envs,
+            sampled_commands,
+            self._evaluation_seeds(len(sampled_commands)),
+            trajectories=recorded,
         )
         spent = int(sum(p.length for p in points + sampled))
         if sampled:
@@ -411,11 +418,16 @@ class PCNTrainer:
         point_list = point_dicts(points)
         self.last_eval, self.last_points = metrics, point_list
         self.eval_steps += spent
-        if self.config.keep_best:
-            self.global_step += spent
-            if self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]:
-                weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
-                self.best = _Snapshot(self.global_step, weights, commands, metrics, point_list)
+        if self.config.keep_best or recorded is not None:
+            self.global_step += spent  # rollouts that choose the network or feed it are charged
+        if recorded and self.restored is None:
+            for trajectory in recorded:
+                self.buffer.add(trajectory.observations, trajectory.actions, trajectory.rewards, self.global_step)
+            self.buffer.prune()
+        better = self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]
+        if self.config.keep_best and better:
+            weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
+            self.best = _Snapshot(self.global_step, weights, commands, metrics, point_list)
         return metrics, point_list
 
     def restore_best(self) -> None:

@@ -116,3 +116,19 @@ def test_several_environments_give_the_rollouts_of_one_after_the_other() -> None
     # the seeds matter here, so equal results are not a coincidence of a deterministic task
     assert len({tuple(r) for p in one_env for r in p.achieved_returns}) > 1
     trainer.close()
+
+
+def test_recorded_trajectories_are_the_rollouts_steps() -> None:
+    """With a trajectories list, evaluate_commands appends each rollout's observations, actions and
+    rewards: their rewards sum to the achieved return, their length is the episode's, the actions
+    are the policy's, on one environment as on several."""
+    commands = [(np.array([-1.0, 1.0]), 2.0), (np.array([-3.0, 5.0]), 4.0)]
+    for env in (make_env("ccdst-v0"), [make_env("ccdst-v0"), make_env("ccdst-v0")]):
+        recorded: list = []
+        points = evaluate_commands(ConstantPolicy(1.0), env, commands, [[0], [1]], trajectories=recorded)
+        assert len(recorded) == 2
+        for point, trajectory in zip(points, recorded, strict=True):
+            length = int(point.length)
+            assert trajectory.observations.shape == (length, 2) and trajectory.observations.dtype == np.float32
+            np.testing.assert_allclose(trajectory.rewards.sum(axis=0), point.achieved_return, rtol=1e-6)
+            np.testing.assert_array_equal(trajectory.actions, np.ones((length, 1), np.float32))

@@ -382,3 +382,26 @@ def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None
 def test_greedy_episodes_are_bounded_by_the_episodes_per_iteration() -> None:
     with pytest.raises(ValueError, match="greedy_episodes"):
         preset_config("ccdst-v0", greedy_episodes=11).validate()
+
+
+def test_evaluation_rollouts_join_the_buffer_and_are_charged_when_asked() -> None:
+    for to_buffer in (False, True):
+        trainer = fixed_random_buffer_trainer(eval_episodes_to_buffer=to_buffer, keep_best=False)
+        for _ in range(50):
+            trainer.update()
+        steps_before, size_before = trainer.global_step, len(trainer.buffer)
+        _, points = trainer.evaluate()
+        lengths = [int(p["length"]) for p in points]
+        if not to_buffer:  # evaluation neither feeds nor charges training
+            assert trainer.global_step == steps_before and len(trainer.buffer) == size_before
+            trainer.close()
+            continue
+        assert trainer.global_step == steps_before + sum(lengths)
+        added = trainer.buffer.episodes[size_before:]  # the fixed buffer is never pruned
+        assert len(added) == len(points) == 5
+        for episode, point in zip(added, points, strict=True):
+            assert episode.length == point["length"]
+            np.testing.assert_allclose(episode.episode_return, point["achieved_return"], rtol=1e-5)
+            # stamped with the step at which it joined
+            assert episode.step == trainer.global_step
+        trainer.close()
