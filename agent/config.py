@@ -151,6 +151,11 @@ class PCNConfig:
     """Keep the best evaluation's policy (by hypervolume) and its commands as the run's result rather
     than the last one's, as PGMORL keeps its archive. The evaluations' environment steps then count
     towards `total_timesteps`, since they decide what the run returns."""
+    keep_best_by: Literal["hypervolume", "fidelity"] = "hypervolume"
+    """Which evaluation `keep_best` keeps: the highest hypervolume, or, with "fidelity", the one
+    that delivers the largest share of its commands among those within 1% of the run's best
+    hypervolume (ties: the higher hypervolume). In a deterministic environment a network's
+    evaluation is what it does every time, so the share kept is the share it delivers."""
     keep_evaluations: int = 20
     """Evaluations whose networks a recorded run keeps, for time travel (next to the run store, in
     runs/<run id>/evals/<step>/); past it old ones are thinned evenly (0: keep none)."""

@@ -54,6 +54,24 @@ class _Snapshot:
     points: list[dict[str, Any]]
 
 
+KEEP_BY_FIDELITY_MARGIN = 0.01
+"""keep_best_by "fidelity" chooses among the evaluations within this share of the best hypervolume."""
+
+
+def choose_kept(snapshots: list[_Snapshot]) -> _Snapshot:
+    """The evaluation keep_best_by "fidelity" keeps: among those within 1% of the best hypervolume,
+    the one delivering the largest share of its commands; ties go to the higher hypervolume, then
+    to the later evaluation."""
+    best = max(s.metrics["hypervolume"] for s in snapshots)
+    eligible = [s for s in snapshots if s.metrics["hypervolume"] >= (1.0 - KEEP_BY_FIDELITY_MARGIN) * best]
+
+    def key(s: _Snapshot) -> tuple[float, float, int]:
+        fidelity = s.metrics.get("fidelity", math.nan)
+        return (fidelity if math.isfinite(fidelity) else -1.0, s.metrics["hypervolume"], s.step)
+
+    return max(eligible, key=key)
+
+
 @dataclass
 class TrainResult:
     steps: int
@@ -201,6 +219,9 @@ class PCNTrainer:
         self.eval_steps = 0
         """Environment steps spent by evaluations (counted in global_step with keep_best)."""
         self.best: _Snapshot | None = None
+        self.candidates: list[_Snapshot] = []
+        """Every evaluation's snapshot, with keep_best_by "fidelity" (the choice needs the best
+        hypervolume of the whole run)."""
         self.restored: _Snapshot | None = None
         self.start_time = time.perf_counter()
 
@@ -424,10 +445,14 @@ class PCNTrainer:
             for trajectory in recorded:
                 self.buffer.add(trajectory.observations, trajectory.actions, trajectory.rewards, self.global_step)
             self.buffer.prune()
-        better = self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]
-        if self.config.keep_best and better:
+        if self.config.keep_best and self.restored is None:
             weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
-            self.best = _Snapshot(self.global_step, weights, commands, metrics, point_list)
+            snapshot = _Snapshot(self.global_step, weights, commands, metrics, point_list)
+            if self.config.keep_best_by == "fidelity":
+                self.candidates.append(snapshot)
+                self.best = choose_kept(self.candidates)
+            elif self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]:
+                self.best = snapshot
         return metrics, point_list
 
     def restore_best(self) -> None:

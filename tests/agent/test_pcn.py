@@ -3,6 +3,7 @@ short ccdst-v0 run whose front is measured against the true one."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -405,3 +406,48 @@ def test_evaluation_rollouts_join_the_buffer_and_are_charged_when_asked() -> Non
             # stamped with the step at which it joined
             assert episode.step == trainer.global_step
         trainer.close()
+
+
+def test_keep_by_fidelity_takes_the_most_faithful_of_the_near_best() -> None:
+    from agent.pcn import _Snapshot, choose_kept
+
+    def snap(step: int, hv: float, fid: float) -> _Snapshot:
+        return _Snapshot(step, {}, [], {"hypervolume": hv, "fidelity": fid}, [])
+
+    runs = [snap(1, 100.0, 0.5), snap(2, 99.5, 1.0), snap(3, 95.0, 1.0), snap(4, 99.9, 0.8)]
+    assert choose_kept(runs).step == 2  # 95.0 is more than 1% below the best, 99.5 is not
+    assert choose_kept(runs[:1] + runs[2:]).step == 4
+    assert choose_kept([snap(1, 50.0, 1.0), snap(2, 50.0, 1.0)]).step == 2  # a full tie: the later
+    assert choose_kept([snap(1, 10.0, math.nan), snap(2, 9.95, 0.0)]).step == 2  # nan counts below 0
+
+
+def test_keep_best_by_fidelity_keeps_that_evaluation_of_a_real_run() -> None:
+    evaluations: list[tuple[int, dict]] = []
+
+    from agent.callbacks import Callback
+
+    class Record(Callback):
+        def on_evaluation(self, step: int, metrics: dict, points: list) -> None:
+            evaluations.append((step, dict(metrics)))
+
+    config = preset_config(
+        "ccdst-v0",
+        total_timesteps=1_500,
+        seed=1,
+        eval_every=150,
+        keep_best=True,
+        keep_best_by="fidelity",
+        action_head="mse",  # the figures below were measured with the regression head
+        quantize_actions=False,
+    )
+    trainer = PCNTrainer(config, [Record()])
+    result = trainer.train()
+    best = max(m["hypervolume"] for _, m in evaluations)
+    near = [(step, m) for step, m in evaluations if m["hypervolume"] >= 0.99 * best]
+    want = max(near, key=lambda e: (e[1]["fidelity"], e[1]["hypervolume"], e[0]))
+    assert trainer.restored is not None and trainer.restored.step == want[0]
+    assert result.metrics["fidelity"] == want[1]["fidelity"]
+    # measured: 10 evaluations, fidelity 0.2-1.0 along the way; the one kept (1,223 steps) delivers
+    # all 5 commands (the rule itself, where it differs from the best hypervolume, is tested above)
+    assert len(evaluations) == 10 and result.metrics["fidelity"] == 1.0
+    trainer.close()
