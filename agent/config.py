@@ -357,11 +357,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         # 0.93 of its commands at 100k steps (0.73-1.00), against 0.73 without (0.00-0.90; docs/results.md,
         # "Polishing on the front").
         "polish_updates": 2000,
+        # Fidelity along training still swings with one-step misses (0.73-1.00 at the last evaluation): keep the
+        # evaluation that delivers the most of its commands among those within 1% of the best hypervolume
+        # (docs/results.md, "Polishing on the front"), its rollouts charged to the budget.
+        "keep_best": True,
+        "keep_best_by": "fidelity",
     },
 }
-# The stochastic originals train with the same settings as their deterministic variants.
+# The stochastic originals train with the same settings as their deterministic variants, except that the
+# mountain car keeps its last evaluation: with a random start an evaluation is one draw, and the best of
+# several draws is an optimistic one.
 PRESETS["mo-lunar-lander-continuous-v3"] = PRESETS["mo-lunar-lander-continuous-deterministic-v0"]
-PRESETS["mo-mountaincarcontinuous-v0"] = PRESETS["mo-mountaincarcontinuous-deterministic-v0"]
+PRESETS["mo-mountaincarcontinuous-v0"] = {
+    name: value
+    for name, value in PRESETS["mo-mountaincarcontinuous-deterministic-v0"].items()
+    if name not in ("keep_best", "keep_best_by")
+}
 
 # The original PCN's benchmarks (discrete actions), with mo-gymnasium's true fronts (agent.envs.known_front).
 PRESETS["deep-sea-treasure-v0"] = {

@@ -40,6 +40,7 @@ ALGORITHM_LABELS = {
     "pcn-norm-binsq": "pcn-explorer PCN, as pcn-norm with the quantized bins head",
     "pcn-polish": "pcn-explorer PCN, as pcn-norm, 500 polishing steps on the front before each evaluation",
     "pcn-polish2k": "pcn-explorer PCN, as pcn-norm, 2,000 polishing steps on the front before each evaluation",
+    "pcn-polish2k-kf": "pcn-explorer PCN, as pcn-polish2k, keeping the most faithful evaluation near the best",
     "pcn-polish-binsq": "pcn-explorer PCN, as pcn-polish with the quantized bins head",
     "pcn-greedy10": "pcn-explorer PCN, 10 of each iteration's 50 episodes greedy",
     "pcn-greedy2": "pcn-explorer PCN, 2 of each iteration's 10 episodes greedy",
