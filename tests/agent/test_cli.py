@@ -106,8 +106,11 @@ def test_boolean_flags_follow_the_preset_unless_given() -> None:
 
     assert config("--env", "ccdst-v0").keep_best is True  # the CCDST preset keeps its best evaluation
     assert config("--env", "ccdst-v0", "--no-keep-best").keep_best is False
-    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").keep_best is False
-    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0", "--keep-best").keep_best is True
+    # the stochastic mountain car's preset keeps its last evaluation (the deterministic one keeps a best)
+    assert config("--env", "mo-mountaincarcontinuous-v0").keep_best is False
+    assert config("--env", "mo-mountaincarcontinuous-v0", "--keep-best").keep_best is True
+    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0").keep_best is True
+    assert config("--env", "mo-mountaincarcontinuous-deterministic-v0", "--no-keep-best").keep_best is False
     assert config("--env", "ccdst-v0").tanh_output is False  # the CCDST preset regresses with a linear head
     assert config("--env", "ccdst-v0").clip_targets is False
     assert config("--env", "ccdst-v0", "--clip-targets").clip_targets is True
