@@ -445,13 +445,16 @@ class PCNTrainer:
             for trajectory in recorded:
                 self.buffer.add(trajectory.observations, trajectory.actions, trajectory.rewards, self.global_step)
             self.buffer.prune()
-        if self.config.keep_best and self.restored is None:
+        by_fidelity = self.config.keep_best_by == "fidelity"
+        better = self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]
+        if self.config.keep_best and self.restored is None and (by_fidelity or better):
+            # by hypervolume only a better evaluation is copied; by fidelity every one is a candidate
             weights = {k: v.detach().clone() for k, v in self.acting_model.state_dict().items()}
             snapshot = _Snapshot(self.global_step, weights, commands, metrics, point_list)
-            if self.config.keep_best_by == "fidelity":
+            if by_fidelity:
                 self.candidates.append(snapshot)
                 self.best = choose_kept(self.candidates)
-            elif self.best is None or metrics["hypervolume"] >= self.best.metrics["hypervolume"]:
+            else:
                 self.best = snapshot
         return metrics, point_list
 

@@ -21,19 +21,23 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+if TYPE_CHECKING:
+    from agent.pcn import PCNTrainer
 
-def agreement(trainer: object, tolerance: float) -> tuple[list[float], list[int], list[int], list[float]]:
+
+def agreement(trainer: PCNTrainer, tolerance: float) -> tuple[list[float], list[int], list[int], list[float]]:
     """Per front episode: the share of steps whose greedy action is the stored one, the first step
     where it is not (the length if none), the length and the training loss on its steps."""
-    model = trainer.acting_model  # type: ignore[attr-defined]
+    model = trainer.acting_model
     shares, firsts, lengths, losses = [], [], [], []
-    for episode in trainer.buffer.non_dominated():  # type: ignore[attr-defined]
+    for episode in trainer.buffer.non_dominated():
         length = episode.length
         horizons = torch.arange(length, 0, -1, dtype=torch.float32).reshape(-1, 1)
         with torch.no_grad():
@@ -47,10 +51,10 @@ def agreement(trainer: object, tolerance: float) -> tuple[list[float], list[int]
     return shares, firsts, lengths, losses
 
 
-def report(tag: str, trainer: object, tolerance: float) -> None:
+def report(tag: str, trainer: PCNTrainer, tolerance: float) -> None:
     shares, firsts, lengths, losses = agreement(trainer, tolerance)
     longest = int(np.argmax(lengths))
-    metrics, _ = trainer.evaluate()  # type: ignore[attr-defined]
+    metrics, _ = trainer.evaluate()
     at_start = sum(first == 0 for first in firsts)
     print(
         f"{tag:>14}: {len(shares)} front episodes ({min(lengths)}-{max(lengths)} steps); steps agreeing "

@@ -72,14 +72,17 @@ def _front_error(trainer: PCNTrainer) -> float:
     return float(np.mean((predicted - actions) ** 2))
 
 
-def fixed_random_buffer_trainer(**overrides: object) -> PCNTrainer:
-    """A tiny CCDST trainer holding 40 random episodes (5 of them non-dominated) that are never pruned;
-    the same seed gives the same buffer and initial weights whatever the overrides."""
+def fixed_random_buffer_trainer(updates: int, **overrides: object) -> PCNTrainer:
+    """A tiny CCDST trainer holding 40 random episodes (5 of them non-dominated) that are never pruned,
+    after `updates` gradient steps on them; the same seed gives the same buffer and initial weights
+    whatever the overrides."""
     trainer = tiny_trainer(**overrides)
     for _ in range(4):
         trainer.collect(trainer.num_envs, commands=None)
     trainer.buffer.prune = lambda: None  # type: ignore[method-assign]
     assert len(trainer.buffer.non_dominated()) == 5 and len(trainer.buffer) == 40
+    for _ in range(updates):
+        trainer.update()
     return trainer
 
 
@@ -87,9 +90,7 @@ def test_front_fraction_fits_the_front_episodes_closer() -> None:
     # the same seed, so the same random buffer and initial weights; only the batches differ
     errors = {}
     for fraction in (0.0, 1.0):
-        trainer = fixed_random_buffer_trainer(front_fraction=fraction)
-        for _ in range(300):
-            trainer.update()
+        trainer = fixed_random_buffer_trainer(300, front_fraction=fraction)
         errors[fraction] = _front_error(trainer)
         trainer.close()
     # measured: 0.0549 from the whole buffer, 0.0053 from the front alone (a tenth)
@@ -100,9 +101,7 @@ def test_polishing_fits_the_front_before_each_evaluation_and_delivers_more_of_it
     # the same seed, buffer and first updates; one trainer polishes on the front before evaluating
     results = {}
     for polish in (0, 400):
-        trainer = fixed_random_buffer_trainer(polish_updates=polish)
-        for _ in range(100):
-            trainer.update()
+        trainer = fixed_random_buffer_trainer(100, polish_updates=polish)
         before = _front_error(trainer)
         metrics, _ = trainer.evaluate()
         results[polish] = (before, _front_error(trainer), metrics["fidelity"])
@@ -387,9 +386,7 @@ def test_greedy_episodes_are_bounded_by_the_episodes_per_iteration() -> None:
 
 def test_evaluation_rollouts_join_the_buffer_and_are_charged_when_asked() -> None:
     for to_buffer in (False, True):
-        trainer = fixed_random_buffer_trainer(eval_episodes_to_buffer=to_buffer, keep_best=False)
-        for _ in range(50):
-            trainer.update()
+        trainer = fixed_random_buffer_trainer(50, eval_episodes_to_buffer=to_buffer, keep_best=False)
         steps_before, size_before = trainer.global_step, len(trainer.buffer)
         _, points = trainer.evaluate()
         lengths = [int(p["length"]) for p in points]
