@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from agent.checkpoint import load_checkpoint
-from agent.config import preset_config
+from agent.config import PCNConfig, preset_config
 from agent.envs import CCDST_TRUE_HYPERVOLUME
 from agent.pcn import PCNTrainer
 
@@ -231,6 +231,13 @@ def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
         assert len(point["achieved_return"]) == 2
 
 
+def keep_best_config(**overrides: object) -> PCNConfig:
+    """The keep_best tests' CCDST run: 1,500 steps of seed 1 evaluated every 150, with the regression
+    head (their figures were measured with it)."""
+    settings = {"total_timesteps": 1_500, "seed": 1, "eval_every": 150, "keep_best": True}
+    return preset_config("ccdst-v0", **{**settings, "action_head": "mse", "quantize_actions": False, **overrides})
+
+
 def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Path) -> None:
     from agent.callbacks import Callback
     from agent.compare import evaluate_pcn
@@ -244,15 +251,7 @@ def test_keep_best_returns_the_best_evaluation_and_counts_its_steps(tmp_path: Pa
     from agent.callbacks import StoreCallback
     from agent.store import RunStore
 
-    config = preset_config(
-        "ccdst-v0",
-        total_timesteps=1_500,
-        seed=1,
-        eval_every=150,
-        keep_best=True,
-        action_head="mse",  # the figures below were measured with the regression head
-        quantize_actions=False,
-    )
+    config = keep_best_config()
     store = RunStore(tmp_path / "store.sqlite")
     run_id = store.create_run("ccdst-v0", config.to_dict())
     trainer = PCNTrainer(config, [Record(), StoreCallback(store, run_id)])
@@ -427,17 +426,7 @@ def test_keep_best_by_fidelity_keeps_that_evaluation_of_a_real_run() -> None:
         def on_evaluation(self, step: int, metrics: dict, points: list) -> None:
             evaluations.append((step, dict(metrics)))
 
-    config = preset_config(
-        "ccdst-v0",
-        total_timesteps=1_500,
-        seed=1,
-        eval_every=150,
-        keep_best=True,
-        keep_best_by="fidelity",
-        action_head="mse",  # the figures below were measured with the regression head
-        quantize_actions=False,
-    )
-    trainer = PCNTrainer(config, [Record()])
+    trainer = PCNTrainer(keep_best_config(keep_best_by="fidelity"), [Record()])
     result = trainer.train()
     best = max(m["hypervolume"] for _, m in evaluations)
     near = [(step, m) for step, m in evaluations if m["hypervolume"] >= 0.99 * best]
