@@ -7,7 +7,8 @@ still being sent. Every bad message is answered with an `error` and the loop goe
 No client holds a rollout slot forever: a rollout is stopped (reason "truncated") after
 `max_rollout_seconds` of wall-clock time however it is paced, and a client that takes no message
 for `send_timeout_seconds` (one that never reads, or reads too slowly) is dropped and its rollout
-stopped; the slot is free once the rollout's thread has closed its environment.
+stopped; the slot is free once the rollout's thread has closed its environment, before its `done`
+is sent.
 """
 
 from __future__ import annotations

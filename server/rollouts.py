@@ -5,7 +5,7 @@ worker thread of the runner's own pool, with a fresh environment each. The numbe
 bounded by `max_concurrent_rollouts`: past it, `RolloutBusyError` (HTTP 429, websocket "busy") rather
 than a queue, so a client learns at once that it has to wait. A slot is freed when its thread
 has finished and closed its environment, which a stop request or a disconnect triggers within
-one environment step.
+one environment step; a streamed rollout's `done` is queued only after that.
 
 A streamed rollout (server/streaming.py) hands its messages, already serialised, to a
 `MessageChannel`, which lets the thread run a bounded number of messages ahead of the socket, so a
@@ -84,15 +84,19 @@ class RolloutRunner:
         with self._lock:
             self._active -= 1
 
-    def _submit(self, work: Callable[..., T], *args: Any) -> Future[T]:
-        """Take a slot (or raise RolloutBusyError) and run `work` in the pool; the slot is freed when it returns."""
+    def _submit(self, work: Callable[..., T], *args: Any, then: Callable[[T], object] | None = None) -> Future[T]:
+        """Take a slot (or raise RolloutBusyError) and run `work` in the pool; the slot is freed when it
+        returns, before `then(result)` runs (in the same thread) and before the future completes."""
         self._acquire()
 
         def guarded() -> T:
             try:
-                return work(*args)
+                result = work(*args)
             finally:
                 self._release()
+            if then is not None:
+                then(result)
+            return result
 
         try:
             return self._executor.submit(guarded)
@@ -137,9 +141,17 @@ class RolloutRunner:
         start: StartMessage,
         channel: MessageChannel,
         stop: threading.Event,
-    ) -> Future[None]:
-        """Start streaming one rollout into `channel`; raises RolloutBusyError. `stop` ends it."""
-        return self._submit(stream_rollout, checkpoint, command, start, channel, stop, self.max_steps, self.frames)
+    ) -> Future[str]:
+        """Start streaming one rollout into `channel`; raises RolloutBusyError. `stop` ends it.
+
+        The rollout's last message (`done`, or the `error` of a failed rollout) is queued after its
+        slot is freed: a client that has read it may start the next rollout at once, even on a
+        server with one slot."""
+        future = self._submit(
+            stream_rollout, checkpoint, command, start, channel, stop, self.max_steps, self.frames, then=channel.put
+        )
+        future.add_done_callback(lambda _: channel.finish())  # the end marker, whatever happened
+        return future
 
     def shutdown(self) -> None:
         self._executor.shutdown(wait=False, cancel_futures=True)

@@ -261,8 +261,10 @@ def stream_rollout(
     stop: threading.Event,
     max_steps: int,
     frames: FrameOptions,
-) -> None:
-    """Worker thread: stream one rollout's step, frame and done messages into `channel`."""
+) -> str:
+    """Worker thread: stream one rollout's step and frame messages into `channel`; returns its last
+    message, `done` (or `error` if the rollout failed), for the caller to queue once the rollout's
+    slot is free (RolloutRunner.stream), then the channel's end marker."""
     try:
         achieved, length, reason = _stream_steps(checkpoint, command, start, channel, stop, max_steps, frames)
         done = DoneMessage(
@@ -274,13 +276,11 @@ def stream_rollout(
             length=length,
             reason=reason,
         )
-        channel.put(done.model_dump_json())
+        return done.model_dump_json()
     except Exception as exc:
         logger.exception("rollout of %s failed", start.checkpoint)
         error = ErrorMessage(code="rollout_failed", message=f"the rollout failed: {type(exc).__name__}: {exc}")
-        channel.put(error.model_dump_json())
-    finally:
-        channel.finish()
+        return error.model_dump_json()
 
 
 def _stream_steps(

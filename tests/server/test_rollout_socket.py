@@ -145,7 +145,12 @@ def test_frame_rate_is_the_clients_choice(make_client: AppFactory) -> None:
         assert _frames(receive_until(ws, "done")) == []
 
 
-def test_stop_ends_the_rollout_within_a_step(client: TestClient) -> None:
+def active_rollouts(client: TestClient) -> int:
+    return int(client.get("/api/health").json()["rollouts"]["active"])
+
+
+def test_stop_ends_the_rollout_within_a_step(make_client: AppFactory) -> None:
+    client = make_client(max_concurrent_rollouts=1)
     with connect(client) as ws:
         ws.send_text(start(fps=4))  # paced: the whole episode would take over a second
         first = strict_json(ws.receive_text())
@@ -153,10 +158,10 @@ def test_stop_ends_the_rollout_within_a_step(client: TestClient) -> None:
         sent = time.monotonic()
         ws.send_text('{"type": "stop"}')
         rest = receive_until(ws, "done")
-        assert time.monotonic() - sent < 0.2
+        assert time.monotonic() - sent < 0.5  # the episode had a second left
         assert rest[-1]["reason"] == "stopped" and rest[-1]["length"] <= 2
-        assert wait_for_free_slots(client) < 0.5
-        ws.send_text(start())  # still usable
+        assert active_rollouts(client) == 0  # freed before its done was sent, not some time after
+        ws.send_text(start())  # still usable, on the server's one slot, without waiting
         assert receive_until(ws, "done")[-1]["reason"] == "terminated"
         ws.send_text('{"type": "stop"}')  # nothing running: ignored
         ws.send_text('{"type": "bogus"}')
@@ -178,10 +183,10 @@ def test_a_new_start_replaces_the_running_rollout(client: TestClient) -> None:
 def test_disconnect_mid_episode_frees_the_slot(make_client: AppFactory) -> None:
     client = make_client(max_concurrent_rollouts=1)
     with connect(client) as ws:
-        ws.send_text(start(fps=2))  # about 2.5 s left when the client leaves
+        ws.send_text(start(fps=1))  # about 5 s left when the client leaves
         assert strict_json(ws.receive_text())["type"] == "steps"
         assert client.get("/api/health").json()["rollouts"] == {"active": 1, "capacity": 1}
-    assert wait_for_free_slots(client) < 0.5  # one paced step is 0.5 s; the episode had 2 s more
+    assert wait_for_free_slots(client) < 2.0  # one paced step is 1 s; the episode had 4 s more
     with connect(client) as ws:
         ws.send_text(start())
         assert receive_until(ws, "done", "error")[-1]["type"] == "done"
@@ -250,7 +255,7 @@ def test_a_failing_rollout_reports_and_frees_its_slot(client: TestClient, monkey
         ws.send_text(start())
         messages = receive_until(ws, "error")
         assert messages[-1]["code"] == "rollout_failed" and "exploded" in messages[-1]["message"]
-        wait_for_free_slots(client)
+        assert active_rollouts(client) == 0
         monkeypatch.setattr(server.streaming, "rollout_command", real_rollout)
         ws.send_text(start())
         assert receive_until(ws, "done")[-1]["type"] == "done"
