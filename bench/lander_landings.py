@@ -42,14 +42,9 @@ def run(
         def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, object]]) -> None:
             landings_along.append(sum(p["achieved_return"][0] > 0 for p in points))  # type: ignore[index]
 
-    config = preset_config(
-        ENV_ID,
-        total_timesteps=steps,
-        seed=seed,
-        eval_every=eval_every,
-        exploration_cutoff=cutoff,
-        **(overrides or {}),
-    )
+    fields: dict[str, object] = {"exploration_cutoff": cutoff} if cutoff is not None else {}
+    fields.update(overrides or {})  # --set exploration_cutoff=... as well as --exploration-cutoff
+    config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=eval_every, **fields)
     trainer = PCNTrainer(config, callbacks=[Evaluations()])
     collected = [0]
     add = trainer.buffer.add
