@@ -140,20 +140,36 @@ class PCNModel(nn.Module):
             self.register_buffer("obs_scale", torch.ones(spec.obs_dim))
 
         hidden = spec.hidden_dim
-        self.state_embedding = nn.Sequential(nn.Linear(spec.obs_dim, hidden), nn.Sigmoid())
-        self.command_embedding = nn.Sequential(nn.Linear(spec.reward_dim + 1, hidden), nn.Sigmoid())
-        self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, spec.output_dim))
+        state, command, hidden_layer, last = (
+            nn.Linear(spec.obs_dim, hidden),
+            nn.Linear(spec.reward_dim + 1, hidden),
+            nn.Linear(hidden, hidden),
+            nn.Linear(hidden, spec.output_dim),
+        )
+        self.state_embedding = nn.Sequential(state, nn.Sigmoid())
+        self.command_embedding = nn.Sequential(command, nn.Sigmoid())
+        self.head = nn.Sequential(hidden_layer, nn.ReLU(), last)
+        # The four linear layers, for `forward` (a plain tuple: not registered twice, not in the state dict).
+        self._linears = (state, command, hidden_layer, last)
 
     def forward(
         self, observation: torch.Tensor, desired_return: torch.Tensor, desired_horizon: torch.Tensor
     ) -> torch.Tensor:
         """Batched forward pass; `desired_horizon` has shape (batch, 1). The bins head returns
         logits of shape (batch, action_dim, action_bins)."""
-        command = torch.cat((desired_return, desired_horizon), dim=-1) * self.scaling_factor
+        command = torch.cat((desired_return, desired_horizon), dim=-1).mul_(self.scaling_factor)
         if self.spec.normalize_observations:
             observation = (observation - self.obs_shift) / self.obs_scale
-        fused = self.state_embedding(observation) * self.command_embedding(command)
-        out = self.head(fused)
+        # The modules' own computation (state_embedding, command_embedding, head), spelled out as
+        # addmm with in-place activations: the same values and gradients bit for bit, without a
+        # module call per layer. At the lander's sizes that call overhead was a third of an acting
+        # forward pass and an eighth of a training step (docs/results.md, "A leaner forward pass").
+        state, command_layer, hidden, last = self._linears
+        fused = (
+            torch.addmm(state.bias, observation, state.weight.t()).sigmoid_()
+            * torch.addmm(command_layer.bias, command, command_layer.weight.t()).sigmoid_()
+        )
+        out = torch.addmm(last.bias, torch.addmm(hidden.bias, fused, hidden.weight.t()).relu_(), last.weight.t())
         if self.spec.action_head == "bins":
             return out.reshape(out.shape[0], self.spec.action_dim, self.spec.action_bins)
         if self.spec.action_head == "mixture":

@@ -96,9 +96,17 @@ class DeterministicMOLunarLander(MOLunarLander):
             return super().reset(seed=None, options=options)
 
     def step(self, action: Any) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, Any]]:
-        """The parent's step, with the engines' dispersion drawn from the physics generator."""
-        with self._physics_randomness():
+        """The parent's step, with the engines' dispersion drawn from the physics generator.
+
+        `_physics_randomness` spelled out: the generator-based context manager cost 8 us a step, a
+        tenth of the lander's own step, and this runs on every step of training."""
+        if self._physics_active:  # the parent's reset calls step: already swapped
             return super().step(action)
+        user_rng, self._np_random, self._physics_active = self._np_random, self._physics_rng, True
+        try:
+            return super().step(action)
+        finally:
+            self._np_random, self._physics_active = user_rng, False
 
 
 class DeterministicMOContinuousMountainCar(MOContinuousMountainCar):

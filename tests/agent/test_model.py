@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+import pytest
 import torch
 
 from agent.model import ModelSpec, PCNModel
@@ -142,3 +145,49 @@ def test_bins_spec_is_checked() -> None:
         ModelSpec(3, 2, 2, 8, False, False, action_head="bins", action_bins=11)
     with pytest.raises(ValueError, match="finite action bounds"):
         PCNModel(ModelSpec(3, 2, 2, 8, True, False, action_head="bins", action_bins=11), np.ones(3))
+
+
+def _composed(model: PCNModel, observation: torch.Tensor, returns: torch.Tensor, horizon: torch.Tensor) -> torch.Tensor:
+    """The network as its modules compose it (embeddings, fused by product, then the head), before
+    any head-specific transform: what `forward`'s spelled-out layers must equal."""
+    command = torch.cat((returns, horizon), dim=-1) * model.scaling_factor
+    if model.spec.normalize_observations:
+        observation = (observation - model.obs_shift) / model.obs_scale
+    return model.head(model.state_embedding(observation) * model.command_embedding(command))
+
+
+@pytest.mark.parametrize(("head", "bins", "normalize"), [("mse", 0, False), ("bins", 5, True), ("mixture", 0, False)])
+def test_forward_equals_its_modules_composed_in_values_and_gradients(head: str, bins: int, normalize: bool) -> None:
+    spec = ModelSpec(
+        obs_dim=6,
+        action_dim=2,
+        reward_dim=3,
+        hidden_dim=32,
+        continuous=True,
+        tanh_output=False,
+        action_head=head,
+        action_bins=bins,
+        action_components=3 if head == "mixture" else 0,
+        normalize_observations=normalize,
+    )
+    torch.manual_seed(1)
+    model = PCNModel(spec, np.array([0.1, 0.2, 0.3, 0.05]), -np.ones(2, np.float32), np.ones(2, np.float32))
+    if normalize:
+        model.obs_shift.uniform_(-1.0, 1.0)
+        model.obs_scale.uniform_(0.5, 2.0)
+    inputs = (torch.randn(64, 6), torch.randn(64, 3) * 10, torch.rand(64, 1) * 100)
+    weights = torch.randn(64, spec.output_dim)
+
+    def run(network: Callable[..., torch.Tensor]) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        model.zero_grad(set_to_none=True)
+        out = network(*inputs).reshape(64, -1)
+        (out * weights).sum().backward()
+        return out.detach(), [p.grad.clone() for p in model.parameters() if p.grad is not None]
+
+    out, grads = run(model)
+    expected, expected_grads = run(lambda *x: _composed(model, *x))
+    assert torch.equal(out, expected)
+    assert len(grads) == 8 and all(g.abs().sum() > 0 for g in grads)  # every layer got a gradient
+    assert all(torch.equal(g, e) for g, e in zip(grads, expected_grads, strict=True))
+    with torch.inference_mode():
+        assert torch.equal(model(*inputs).reshape(64, -1), expected)
