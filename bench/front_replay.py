@@ -11,6 +11,9 @@ each count of --polish and measures again, with the fidelity of a greedy evaluat
 
     .venv/bin/python bench/front_replay.py --env mo-lunar-lander-continuous-deterministic-v0 --seed 11 \\
         --steps 300000 --polish 1000,3000,6000
+
+`--polish-lr` polishes at another learning rate than training's (does the front fit at all, given
+steps enough?).
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--polish", default="1000,3000,6000", help="cumulative polishing step counts")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="per action dimension")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a PCNConfig field")
+    parser.add_argument("--polish-lr", type=float, help="the optimiser's learning rate while polishing (default: training's)")
     args = parser.parse_args(argv)
 
     from agent.compare import parse_pcn_overrides
@@ -94,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"(a uniform guess over {spec.action_bins} bins has a cross-entropy of {np.log(spec.action_bins):.3f})")
     print(f"{args.env}, seed {args.seed}: trained {trainer.global_step} steps in {seconds:.0f} s", flush=True)
     report("trained", trainer, args.tolerance)
+    if args.polish_lr is not None:
+        trainer.optimizer.lr = args.polish_lr
+        print(f"polishing at a learning rate of {args.polish_lr:g} (training's: {config.learning_rate:g})")
     done = 0
     for count in sorted(int(c) for c in args.polish.split(",") if c):
         for _ in range(count - done):
