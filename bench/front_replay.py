@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--polish", default="1000,3000,6000", help="cumulative polishing step counts")
     parser.add_argument("--tolerance", type=float, default=1e-5, help="per action dimension")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a PCNConfig field")
-    parser.add_argument("--polish-lr", type=float, help="the optimiser's learning rate while polishing (default: training's)")
+    parser.add_argument("--polish-lr", type=float, help="the learning rate while polishing (default: training's)")
     args = parser.parse_args(argv)
 
     from agent.compare import parse_pcn_overrides

@@ -146,10 +146,10 @@ class RolloutRunner:
 
         The rollout's last message (`done`, or the `error` of a failed rollout) is queued after its
         slot is freed: a client that has read it may start the next rollout at once, even on a
-        server with one slot."""
-        future = self._submit(
-            stream_rollout, checkpoint, command, start, channel, stop, self.max_steps, self.frames, then=channel.put
-        )
+        server with one slot. It is queued without waiting for room (`put_last`), so a thread no
+        longer counted in a slot never waits on a client that stopped reading."""
+        work = (checkpoint, command, start, channel, stop, self.max_steps, self.frames)
+        future = self._submit(stream_rollout, *work, then=channel.put_last)
         future.add_done_callback(lambda _: channel.finish())  # the end marker, whatever happened
         return future
 

@@ -73,6 +73,12 @@ class MessageChannel:
                 return False
         return not self._closed.is_set() and self._push(text)
 
+    def put_last(self, text: str) -> bool:
+        """Queue the stream's last message (worker thread) without waiting for room: the thread that
+        sends it has already given up its rollout slot and must not then wait on a client that does
+        not read. One message past `capacity`, at most; False if the channel is closed."""
+        return not self._closed.is_set() and self._push(text)
+
     def finish(self) -> None:
         """Mark the end of the stream (worker thread)."""
         self._push(self._END)

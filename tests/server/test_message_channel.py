@@ -93,6 +93,22 @@ def test_closing_releases_a_blocked_producer() -> None:
     assert run_in_fresh_loop(main())
 
 
+def test_the_last_message_does_not_wait_for_room() -> None:
+    async def main() -> list[str | None]:
+        channel = MessageChannel(asyncio.get_running_loop(), capacity=1)
+        assert channel.put("fills the only slot")
+        started = time.monotonic()
+        assert channel.put_last("done")  # a put would wait here until the consumer took one
+        assert time.monotonic() - started < 0.05
+        channel.finish()
+        received = [await channel.get() for _ in range(3)]
+        channel.close()
+        assert not channel.put_last("after the client left")
+        return received
+
+    assert run_in_fresh_loop(main()) == ["fills the only slot", "done", None]
+
+
 def test_step_json_is_the_models_serialisation(trained: Trained) -> None:
     checkpoint = load_checkpoint(trained.checkpoint(LANDER))
     env = checkpoint.make_env()

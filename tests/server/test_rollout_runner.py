@@ -30,6 +30,10 @@ class RecordingChannel:
         self.queued.append((strict_json(text), self.runner.active))
         return True
 
+    def put_last(self, text: str) -> bool:
+        self.queued.append(({**strict_json(text), "last": True}, self.runner.active))
+        return True
+
     def finish(self) -> None:
         self.finished.set()
 
@@ -58,6 +62,7 @@ def test_done_is_queued_after_the_slot_is_freed(runner: RolloutRunner, trained: 
     queued = stream(runner, trained).queued
     types = [message["type"] for message, _ in queued]
     assert types[-1] == "done" and set(types[:-1]) == {"steps"}
+    assert [message.get("last", False) for message, _ in queued] == [False] * (len(queued) - 1) + [True]
     assert [active for _, active in queued[:-1]] == [1] * (len(queued) - 1)  # steps stream in the slot
     assert queued[-1][1] == 0  # done: the slot is already free
     stream(runner, trained)  # the one slot is free for the next rollout at once
@@ -73,7 +78,7 @@ def test_a_failed_rollouts_error_is_queued_after_the_slot_is_freed(
     monkeypatch.setattr(server.streaming, "rollout_command", failing_rollout)
     queued = stream(runner, trained).queued
     (message, active), *_ = queued
-    assert len(queued) == 1 and message["code"] == "rollout_failed" and active == 0
+    assert len(queued) == 1 and message["code"] == "rollout_failed" and message["last"] and active == 0
 
 
 def test_a_full_runner_refuses_until_its_rollout_ends(runner: RolloutRunner, trained: Trained) -> None:
