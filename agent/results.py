@@ -35,6 +35,8 @@ ALGORITHM_LABELS = {
     "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
     "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
     "morl-pcn-best": "morl-baselines PCN, keeping its best evaluation",
+    # this PCN with the presets of 2026-12-13 (the regression head everywhere), run as "pcn" then
+    "pcn-first": "pcn-explorer PCN, the first presets (2026-12-13: the regression head)",
     # variants of this PCN's preset (`pcn compare --pcn-set ... --name NAME`)
     "pcn-norm": "pcn-explorer PCN, normalised observations, a quarter of each batch from the front",
     "pcn-norm-binsq": "pcn-explorer PCN, as pcn-norm with the quantized bins head",
