@@ -80,6 +80,10 @@ class PCNConfig:
     return of a front episode, a deterministic environment repeats it only where the network
     reproduces that episode's actions step after step; these steps fit them closely, so the evaluated
     (and kept, and saved) network delivers the front it shows."""
+    polish_sample_by: SampleBy = "step"
+    """How polishing draws from the front's episodes: "step" (every stored step equally likely, so a
+    long episode weighs by its length) or "episode" (each episode equally likely, then a step in it,
+    so a 50-step crash weighs as much as a 1,000-step hover)."""
     eval_episodes_to_buffer: bool = False
     """The evaluations' greedy rollouts join the buffer as episodes (their steps charged to the
     budget, as `keep_best` charges them), so the front can hold outcomes of the network's own

@@ -23,7 +23,7 @@ import torch
 
 import agent.envs as envs
 from agent import checkpoint as ckpt
-from agent.buffer import EpisodeBuffer, crowding_distance, non_dominated_mask
+from agent.buffer import Batch, EpisodeBuffer, crowding_distance, non_dominated_mask
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
@@ -342,7 +342,7 @@ class PCNTrainer:
         the batch comes from the non-dominated episodes alone, every step of them equally likely."""
         config = self.config
         if polish:
-            batch = self.buffer.sample(config.batch_size, self.rng, by_step=True, front_fraction=1.0)
+            batch = self.polish_batch()
         else:
             batch = self.buffer.sample(
                 config.batch_size, self.rng, by_step=config.sample_by == "step", front_fraction=config.front_fraction
@@ -360,6 +360,11 @@ class PCNTrainer:
             with torch.no_grad():
                 torch._foreach_lerp_(self._ema_pairs[0], self._ema_pairs[1], 1.0 - self.config.ema_decay)
         return float(loss.detach())
+
+    def polish_batch(self) -> Batch:
+        """A batch of the front's episodes alone, drawn as `polish_sample_by` says."""
+        by_step = self.config.polish_sample_by == "step"
+        return self.buffer.sample(self.config.batch_size, self.rng, by_step=by_step, front_fraction=1.0)
 
     def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """One command per environment, or one for all of them (the original PCN) if so configured."""

@@ -113,6 +113,25 @@ def test_polishing_fits_the_front_before_each_evaluation_and_delivers_more_of_it
     assert fidelity1 > fidelity0
 
 
+def test_polishing_draws_by_step_or_by_episode() -> None:
+    # A batch's horizons are its steps' steps-to-go: L, L-1, ..., 1 over an episode of length L. By step a
+    # long episode weighs by its length; by episode every front episode has the same share of the batch.
+    means = {}
+    for mode in ("step", "episode"):
+        trainer = fixed_random_buffer_trainer(0, polish_sample_by=mode, batch_size=20_000)
+        lengths = np.array([e.length for e in trainer.buffer.non_dominated()], dtype=np.float64)
+        horizons = trainer.polish_batch().desired_horizons
+        assert set(np.unique(horizons)) <= set(range(1, int(lengths.max()) + 1))
+        means[mode] = horizons.mean()
+        trainer.close()
+    assert len(set(lengths)) > 1  # the front's episodes differ in length, so the two ways differ
+    by_step = (lengths * (lengths + 1) / 2).sum() / lengths.sum()  # every step equally likely
+    by_episode = ((lengths + 1) / 2).mean()  # every episode equally likely, then a step in it
+    # 20,000 draws: the sample means sit within about 0.01 of their expectations, which lie 0.25 apart here
+    assert abs(by_step - by_episode) > 0.2
+    assert abs(means["step"] - by_step) < 0.05 and abs(means["episode"] - by_episode) < 0.05
+
+
 def test_a_moving_average_of_the_weights_acts_and_is_saved(tmp_path: Path) -> None:
     trainer = tiny_trainer(ema_decay=0.75)
     trainer.collect(trainer.num_envs, commands=None)
