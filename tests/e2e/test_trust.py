@@ -507,22 +507,25 @@ def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_
 
 # ----------------------------------------------------------------------------- 9. pace
 # What the page shows at the moment it marks the first step and the first frame painted (the marks
-# bench/frontend_latency.py times): recorded by a PerformanceObserver as each mark is made.
+# bench/frontend_latency.py times): recorded as each mark is made, by wrapping performance.mark (a
+# PerformanceObserver reports later, in a task of its own, by when more steps may be on screen).
 FIRST_PAINT_PROBE = """
 window.firstPaints = [];
-new PerformanceObserver((list) => {
-  for (const entry of list.getEntries()) {
-    if (entry.name !== 'pcn:first-step' && entry.name !== 'pcn:first-frame') continue;
+const pageMark = performance.mark.bind(performance);
+performance.mark = (name, options) => {
+  const entry = pageMark(name, options);
+  if (name === 'pcn:first-step' || name === 'pcn:first-frame') {
     const frame = document.getElementById('frame');
     window.firstPaints.push({
-      name: entry.name,
+      name,
       lastStep: document.getElementById('last-step').textContent,
       frameShown: !frame.hidden && frame.complete && frame.naturalWidth > 0,
       frameT: frame.hidden ? null : frame.dataset.t,
-      received: performance.getEntriesByName(entry.name + '-received').length,
+      received: performance.getEntriesByName(name + '-received').length,
     });
   }
-}).observe({ entryTypes: ['mark'] });
+  return entry;
+};
 """
 
 
@@ -544,7 +547,10 @@ def test_the_first_step_and_first_frame_arrive_and_are_painted(page: Any, server
         marks = {paint["name"]: paint for paint in page.evaluate("() => window.firstPaints")}
         step, frame = marks["pcn:first-step"], marks["pcn:first-frame"]
         assert step["received"] == 1 and frame["received"] == 1  # each arrived before it was painted
-        assert step["lastStep"].startswith("Step 1:")  # the first step is on screen
+        # The first step is on screen. The mark is made in a task posted after the animation frame
+        # that painted it; on a loaded machine a later frame may paint the next steps before that task
+        # runs (seen in CI: "Step 2"), so at least the first, not only the first.
+        assert steps_shown(step["lastStep"]) >= 1
         # A decoded image of this episode: rendered after a step already on screen (the previous
         # episode's last frame would be of a later step than this episode has taken).
         assert frame["frameShown"] and int(frame["frameT"]) < steps_shown(frame["lastStep"])
