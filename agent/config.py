@@ -75,8 +75,8 @@ class PCNConfig:
     other; in a deterministic environment a close fit of a front episode is what lets the greedy
     policy conditioned on its return repeat it."""
     polish_updates: int = 0
-    """Gradient steps on the evaluated commands' own episodes (the buffer's non-dominated ones, every
-    stored step equally likely) before each evaluation, in the training network (0: off). Asked the
+    """Gradient steps on the evaluated commands' own episodes (the buffer's non-dominated ones, drawn
+    as `polish_sample_by` says) before each evaluation, in the training network (0: off). Asked the
     return of a front episode, a deterministic environment repeats it only where the network
     reproduces that episode's actions step after step; these steps fit them closely, so the evaluated
     (and kept, and saved) network delivers the front it shows."""

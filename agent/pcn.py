@@ -339,7 +339,7 @@ class PCNTrainer:
     # ------------------------------------------------------------------ learning
     def update(self, polish: bool = False) -> float:
         """One gradient step on a batch of (episode, timestep) pairs; returns the loss. With `polish`,
-        the batch comes from the non-dominated episodes alone, every step of them equally likely."""
+        the batch comes from the non-dominated episodes alone (`polish_batch`)."""
         config = self.config
         if polish:
             batch = self.polish_batch()

@@ -35,7 +35,7 @@ ALGORITHM_LABELS = {
     "pcn-sampled": "pcn-explorer PCN, +100 sampled commands",
     "morl-pcn-sampled": "morl-baselines PCN, +100 sampled commands",
     "morl-pcn-best": "morl-baselines PCN, keeping its best evaluation",
-    # this PCN with the presets of 2026-12-13 (the regression head everywhere), run as "pcn" then
+    # this PCN with the presets of 2026-12-13 (the regression head everywhere): the "pcn" files of then
     "pcn-first": "pcn-explorer PCN, the first presets (2026-12-13: the regression head)",
     # variants of this PCN's preset (`pcn compare --pcn-set ... --name NAME`)
     "pcn-norm": "pcn-explorer PCN, normalised observations, a quarter of each batch from the front",

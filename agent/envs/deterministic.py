@@ -9,16 +9,17 @@ from ``s`` as usual (and ``check_env`` verifies that), but the dynamics never re
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import gymnasium
 import numpy as np
 from gymnasium.utils import EzPickle, seeding
 from mo_gymnasium.envs.continuous_mountain_car.continuous_mountain_car import MOContinuousMountainCar
 from mo_gymnasium.envs.lunar_lander.lunar_lander import MOLunarLander
+
+T = TypeVar("T")
 
 #: The seed of the lander's physics: it fixes the terrain, the initial push and the engines'
 #: dispersion sequence. Any value gives a deterministic task; 0 is the one this project trains on.
@@ -69,20 +70,17 @@ class DeterministicMOLunarLander(MOLunarLander):
         self._physics_rng, _ = seeding.np_random(physics_seed)
         self._physics_active = False
 
-    @contextlib.contextmanager
-    def _physics_randomness(self) -> Iterator[None]:
-        """Let the parent's code, which reads ``self.np_random``, draw from the physics generator."""
+    def _with_physics_rng(self, call: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        """`call(*args, **kwargs)` with the parent's code, which reads ``self.np_random``, drawing from
+        the physics generator. Plain swap and restore: a generator-based context manager here cost
+        8 us of every 77 us step of training."""
         if self._physics_active:  # the parent's reset calls step: already swapped
-            yield
-            return
-        user_rng = self._np_random
-        self._np_random = self._physics_rng
-        self._physics_active = True
+            return call(*args, **kwargs)
+        user_rng, self._np_random, self._physics_active = self._np_random, self._physics_rng, True
         try:
-            yield
+            return call(*args, **kwargs)
         finally:
-            self._np_random = user_rng
-            self._physics_active = False
+            self._np_random, self._physics_active = user_rng, False
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -92,21 +90,11 @@ class DeterministicMOLunarLander(MOLunarLander):
         # its own call to Env.reset leaves the generators alone.
         gymnasium.Env.reset(self, seed=seed)
         self._physics_rng, _ = seeding.np_random(self.physics_seed)
-        with self._physics_randomness():
-            return super().reset(seed=None, options=options)
+        return self._with_physics_rng(super().reset, seed=None, options=options)
 
     def step(self, action: Any) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, Any]]:
-        """The parent's step, with the engines' dispersion drawn from the physics generator.
-
-        `_physics_randomness` spelled out: the generator-based context manager cost 8 us a step, a
-        tenth of the lander's own step, and this runs on every step of training."""
-        if self._physics_active:  # the parent's reset calls step: already swapped
-            return super().step(action)
-        user_rng, self._np_random, self._physics_active = self._np_random, self._physics_rng, True
-        try:
-            return super().step(action)
-        finally:
-            self._np_random, self._physics_active = user_rng, False
+        """The parent's step, with the engines' dispersion drawn from the physics generator."""
+        return self._with_physics_rng(super().step, action)
 
 
 class DeterministicMOContinuousMountainCar(MOContinuousMountainCar):
