@@ -252,6 +252,15 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the first rollout of each command")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.add_argument(
+        "--settle",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="settle the front on what the policy delivers: ask each missed command's achieved return "
+        "and length again, up to ROUNDS times (agent.evaluation.settle_commands); the buffer's commands' "
+        "fidelity is reported as buffer_fidelity",
+    )
+    p.add_argument(
         "--rewrite-front",
         action="store_true",
         help="write the achieved returns and metrics into the checkpoint's front.json and checkpoint.json "
@@ -260,23 +269,34 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_eval)
 
 
-def evaluate_checkpoint(path: Path, episodes: int, seed: int) -> dict[str, Any]:
+def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -> dict[str, Any]:
     """The points and metrics `pcn eval --json` prints: every command of the checkpoint's front
-    rolled out `episodes` times (seeds seed, seed + 1, ...), scored with fidelity included."""
+    rolled out `episodes` times (seeds seed, seed + 1, ...), scored with fidelity included; with
+    `settle` rounds, the front settled on what the policy delivers (the same seeds each time)."""
     import agent.envs as envs
     from agent.checkpoint import load_checkpoint
-    from agent.evaluation import Scorer, evaluate_commands, point_dicts
+    from agent.evaluation import Scorer, evaluate_commands, fidelity, point_dicts, settle_commands
 
     checkpoint = load_checkpoint(path)
     meta = checkpoint.meta
+    scorer = Scorer(np.array(meta.ref_point), meta.config.get("num_eval_weights", 50), envs.known_front(meta.env.id))
     commands = [(np.array(p.desired_return), p.desired_horizon) for p in checkpoint.front.points]
+    seeds = [seed + k for k in range(episodes)]
     env = checkpoint.make_env()
+    buffer_scores: dict[str, float] = {}
     try:
-        points = evaluate_commands(checkpoint.policy, env, commands, [seed + k for k in range(episodes)])
+        points = evaluate_commands(checkpoint.policy, env, commands, seeds)
+        if settle:
+            buffer_scores = fidelity(
+                np.array([p.desired_return for p in points]), np.array([p.achieved_return for p in points])
+            )
+            _, points, _ = settle_commands(
+                checkpoint.policy, env, commands, points, lambda _: seeds, settle, ref_point=scorer.ref_point
+            )
     finally:
         env.close()
-    scorer = Scorer(np.array(meta.ref_point), meta.config.get("num_eval_weights", 50), envs.known_front(meta.env.id))
     metrics = scorer.score(points)
+    metrics.update({f"buffer_{name}": value for name, value in buffer_scores.items()})
     return {
         "checkpoint": str(path),
         "env": meta.env.id,
@@ -288,7 +308,14 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int) -> dict[str, Any]:
 def run_eval(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise CLIError("--episodes must be at least 1")
-    result = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed)
+    if args.settle < 0:
+        raise CLIError("--settle must be at least 0")
+    if args.settle and args.rewrite_front:
+        raise CLIError(
+            "--rewrite-front keeps the saved commands; a settled front asks others "
+            "(train with --settle-rounds to save one)"
+        )
+    result = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed, args.settle)
     if args.rewrite_front:
         from agent.checkpoint import rewrite_front
 

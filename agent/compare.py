@@ -61,6 +61,8 @@ class Result:
     train_seconds: float
     hyperparameters: dict[str, Any]
     curve: list[dict[str, float]] = field(default_factory=list)
+    extra_metrics: dict[str, float] = field(default_factory=dict)
+    """Metrics the points alone do not give (this PCN's `buffer_fidelity` after settling its front)."""
 
 
 class FixedPolicy:
@@ -189,7 +191,8 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0, overrides: dic
     commands = with_samples(trainer.evaluation_commands(), env_id, seed, samples)
     points = evaluate_pcn(trainer.policy, trainer.eval_env, commands)
     trainer.close()
-    return Result(points, result.steps, elapsed, config.to_dict(), curve)
+    extra = {k: v for k, v in trainer.last_eval.items() if k.startswith("buffer_")}
+    return Result(points, result.steps, elapsed, config.to_dict(), curve, extra)
 
 
 def _morl_pcn_commands(morl: Any, limit: int) -> list[tuple[np.ndarray, float]]:
@@ -427,7 +430,7 @@ def run_one(
     else:
         result = RUNNERS[algorithm](env_id, seed, steps)
     algorithm = name or algorithm
-    metrics = _score(result.points, env_id)
+    metrics = {**_score(result.points, env_id), **result.extra_metrics}
     payload = {
         "algorithm": algorithm,
         "env": env_id,

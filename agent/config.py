@@ -163,6 +163,15 @@ class PCNConfig:
     keep_evaluations: int = 20
     """Evaluations whose networks a recorded run keeps, for time travel (next to the run store, in
     runs/<run id>/evals/<step>/); past it old ones are thinned evenly (0: keep none)."""
+    settle_rounds: int = 0
+    """Settle each evaluation's front on what the policy delivers: a command it misses (by
+    fidelity's 5% test) is replaced by the return and length its rollout achieved and asked again,
+    up to this many times (0: off; `agent.evaluation.settle_commands`). The front then offers the
+    outcomes of the policy's own greedy episodes, which a deterministic policy repeats, where the
+    buffer's returns are those of exploring episodes, which in a chaotic task no greedy policy
+    repeats; `buffer_fidelity` still reports the buffer's commands. The re-asked rollouts count
+    towards `total_timesteps` as `keep_best` counts evaluations. For deterministic environments:
+    on a stochastic one asking again draws another episode."""
     eval_command_samples: int = 0
     """Extra commands per evaluation, drawn the way training draws its commands (a top
     non-dominated return with one objective raised by up to one standard deviation); those whose
@@ -202,6 +211,8 @@ class PCNConfig:
             raise ValueError("gamma must be in [0, 1]")
         if self.polish_updates < 0:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
+        if self.settle_rounds < 0:
+            raise ValueError(f"settle_rounds must be >= 0, got {self.settle_rounds}")
         if self.keep_evaluations < 0:
             raise ValueError(f"keep_evaluations must be >= 0, got {self.keep_evaluations}")
         if self.eval_command_samples < 0:

@@ -19,11 +19,17 @@ worst objective's shortfall. The range of an objective is the spread (max - min)
 returns of the commands evaluated together (the front's extent on that objective); where every
 command asks the same value it is that value's magnitude (1 where that is 0), so a single command
 is still judged on a sensible scale.
+
+A front can also be *settled* on what the policy delivers (`settle_commands`): a command it misses
+is replaced, where one is found, by a nearby command it delivers with the same outcome. Fidelity on the buffer's own
+commands asks whether the policy repeats the buffer's episodes (exploring ones, in training);
+fidelity on a settled front asks whether the trade-offs the front offers are ones the policy
+delivers when asked, which is what a person clicking a point of it gets.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 from agent.checkpoint import FrontPoint
-from agent.metrics import indicators
+from agent.metrics import hypervolume, indicators
 from agent.model import ActingPolicy
 from agent.rollout import rollout, rollout_batch, validate_command
 
@@ -234,6 +240,83 @@ def fidelity(
     if worst.size == 0:
         return {"fidelity": float("nan"), "mean_shortfall": float("nan")}
     return {"fidelity": float(np.mean(worst <= tolerance)), "mean_shortfall": float(np.mean(worst))}
+
+
+def settle_commands(
+    policy: ActingPolicy,
+    env: gym.Env | Sequence[gym.Env],
+    commands: Sequence[Command],
+    points: Sequence[FrontPoint],
+    seeds: Callable[[int], Sequence[Sequence[int | None]] | Sequence[int | None]],
+    rounds: int,
+    tolerance: float = FIDELITY_TOLERANCE,
+    trajectories: list[Trajectory] | None = None,
+    ref_point: np.ndarray | None = None,
+) -> tuple[list[Command], list[FrontPoint], int]:
+    """Settle a front on what the policy delivers. `points` are the rollouts of `commands`; for
+    every command the policy misses (judged as `fidelity` judges, on the ranges of `commands`) up to
+    `rounds` other commands are tried, one a round, the missed ones together: the command lowered
+    to within half the tolerance of what its rollout achieved (objectives it met keep their value,
+    the horizon stays), then lowered to exactly that, then from the third round on the return and
+    length the previous try achieved. A try is taken where it is delivered *and* either its outcome
+    falls short of the original outcome by at most the tolerance on every objective (the same
+    trade-off) or, given `ref_point`, the hypervolume of the front's outcomes with it in place is
+    at least what it was (another trade-off, where that loses nothing: a dominated crash for a
+    dominated crash). So settling gives up no trade-off beyond the tolerance (a missed landing whose achieved return,
+    asked again, crashes stays a missed landing); a command no try settles stays as it was.
+
+    A deterministic policy in a deterministic environment does again what it did, so a settled
+    command is one it delivers whenever it is asked; on a stochastic one a try is one draw.
+    `seeds(n)` gives the seeds of n rollouts (as `evaluate_commands` takes them). Returns the
+    commands, their points (each the rollout of its command) and the environment steps the tries
+    took."""
+    if rounds < 0:
+        raise ValueError(f"rounds must be >= 0, got {rounds}")
+    if len(commands) != len(points):
+        raise ValueError(f"{len(points)} points for {len(commands)} commands")
+    settled, outcomes, spent = list(commands), list(points), 0
+    if not points:
+        return settled, outcomes, spent
+    desired = np.array([p.desired_return for p in points], dtype=np.float64)
+    achieved = np.array([p.achieved_return for p in points], dtype=np.float64)
+    scale = objective_range(desired)
+
+    def delivered(asked: np.ndarray, outcome: np.ndarray) -> bool:
+        return bool(np.all(command_shortfall(asked, outcome, scale) <= tolerance))
+
+    def no_smaller(i: int, outcome: np.ndarray) -> bool:
+        """With a reference point: whether the front's hypervolume holds with `outcome` for point i."""
+        if ref_point is None:
+            return False
+        current = np.array([p.achieved_return for p in outcomes], dtype=np.float64)
+        swapped = current.copy()
+        swapped[i] = outcome
+        return hypervolume(swapped, ref_point) >= hypervolume(current, ref_point)
+
+    missed = [i for i in range(len(points)) if not delivered(desired[i], achieved[i])]
+    last = {i: outcomes[i] for i in missed}
+    for k in range(rounds):
+        if not missed:
+            break
+        tries: list[Command] = []
+        for i in missed:
+            if k < 2:
+                lowered = np.minimum(desired[i], achieved[i] + (0.5 * tolerance * scale if k == 0 else 0.0))
+                tries.append((lowered, float(commands[i][1])))
+            else:
+                tries.append((np.asarray(last[i].achieved_return, dtype=np.float64), max(float(last[i].length), 1.0)))
+        fresh = evaluate_commands(policy, env, tries, seeds(len(tries)), trajectories=trajectories)
+        spent += round(sum(p.length * len(p.achieved_returns) for p in fresh))
+        still = []
+        for i, command, point in zip(missed, tries, fresh, strict=True):
+            outcome = np.asarray(point.achieved_return, dtype=np.float64)
+            if delivered(command[0], outcome) and (delivered(achieved[i], outcome) or no_smaller(i, outcome)):
+                settled[i], outcomes[i] = command, point
+            else:
+                still.append(i)
+                last[i] = point
+        missed = still
+    return settled, outcomes, spent
 
 
 # --------------------------------------------------------------------------- scoring

@@ -27,7 +27,7 @@ from agent.buffer import Batch, EpisodeBuffer, crowding_distance, non_dominated_
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
-from agent.evaluation import Scorer, Trajectory, evaluate_commands, point_dicts
+from agent.evaluation import Scorer, Trajectory, evaluate_commands, fidelity, point_dicts, settle_commands
 from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
@@ -66,8 +66,8 @@ def choose_kept(snapshots: list[_Snapshot]) -> _Snapshot:
     eligible = [s for s in snapshots if s.metrics["hypervolume"] >= (1.0 - KEEP_BY_FIDELITY_MARGIN) * best]
 
     def key(s: _Snapshot) -> tuple[float, float, int]:
-        fidelity = s.metrics.get("fidelity", math.nan)
-        return (fidelity if math.isfinite(fidelity) else -1.0, s.metrics["hypervolume"], s.step)
+        delivered = s.metrics.get("fidelity", math.nan)
+        return (delivered if math.isfinite(delivered) else -1.0, s.metrics["hypervolume"], s.step)
 
     return max(eligible, key=key)
 
@@ -223,6 +223,10 @@ class PCNTrainer:
         """Every evaluation's snapshot, with keep_best_by "fidelity" (the choice needs the best
         hypervolume of the whole run)."""
         self.restored: _Snapshot | None = None
+        self.settled: list[tuple[np.ndarray, float]] | None = None
+        """The settled commands, once `settle_front` has run."""
+        self.last_commands: list[tuple[np.ndarray, float]] = []
+        """The commands of the last (or kept) evaluation, in the order of its first points."""
         self.start_time = time.perf_counter()
 
     # ------------------------------------------------------------------ collection
@@ -381,7 +385,9 @@ class PCNTrainer:
     def evaluation_commands(self) -> list[tuple[np.ndarray, float]]:
         """The non-dominated returns of the buffer (with their horizons) as commands; the most spread
         out `eval_max_points` of them when there are more. After a `keep_best` run, the commands of
-        the evaluation it kept."""
+        the evaluation it kept; after `settle_rounds`, the settled ones."""
+        if self.settled is not None:
+            return [(c.copy(), h) for c, h in self.settled]
         if self.restored is not None:
             return [(c.copy(), h) for c, h in self.restored.commands]
         episodes = self.buffer.non_dominated()
@@ -442,7 +448,7 @@ class PCNTrainer:
                     points.append(point)
         metrics = self.scorer.score(points)
         point_list = point_dicts(points)
-        self.last_eval, self.last_points = metrics, point_list
+        self.last_eval, self.last_points, self.last_commands = metrics, point_list, commands
         self.eval_steps += spent
         if self.config.keep_best or recorded is not None:
             self.global_step += spent  # rollouts that choose the network or feed it are charged
@@ -468,7 +474,7 @@ class PCNTrainer:
         if self.best is None:
             return
         self.acting_model.load_state_dict(self.best.weights)
-        self.last_eval, self.last_points = self.best.metrics, self.best.points
+        self.last_eval, self.last_points, self.last_commands = self.best.metrics, self.best.points, self.best.commands
         self.restored = self.best
         logger.info(
             "keeping the evaluation at step %d (hypervolume %.4g) of %d",
@@ -508,11 +514,51 @@ class PCNTrainer:
                 self._evaluate_and_report()
             if self.config.keep_best:
                 self.restore_best()
+            if self.config.settle_rounds:
+                self.settle_front()
         finally:
             wall = time.perf_counter() - self.start_time
             for callback in self.callbacks:
                 callback.on_train_end(self.global_step, status, None if self.restored is None else self.restored.step)
         return TrainResult(self.global_step, wall, status, self.last_eval, self.last_points)
+
+    def settle_front(self) -> int:
+        """Settle the run's front (the last or the kept evaluation's) on what the policy delivers
+        (`agent.evaluation.settle_commands`, `settle_rounds` tries per missed command). Its commands
+        and points become the run's, and so the saved checkpoint's; its metrics gain
+        `buffer_fidelity` and `buffer_mean_shortfall`, the evaluated commands' own. The tries neither
+        train nor choose the network, so like `pcn eval` they are not charged to the budget; the
+        environment steps they took are returned and logged."""
+        if not self.last_points:
+            self.evaluate()
+        count = len(self.last_commands)
+        points = [ckpt.FrontPoint.model_validate(p) for p in self.last_points]
+        asked, extra = points[:count], points[count:]
+        commands, settled, spent = settle_commands(
+            self.policy,
+            self.envs,
+            self.last_commands,
+            asked,
+            self._evaluation_seeds,
+            self.config.settle_rounds,
+            ref_point=self.scorer.ref_point,
+        )
+        before = fidelity(
+            np.array([p.desired_return for p in asked]).reshape(count, -1),
+            np.array([p.achieved_return for p in asked]).reshape(count, -1),
+        )
+        metrics = self.scorer.score(settled + extra)
+        metrics.update({f"buffer_{name}": value for name, value in before.items()})
+        self.settled, self.last_commands = commands, commands
+        self.last_eval, self.last_points = metrics, point_dicts(settled + extra)
+        logger.info(
+            "settled the front in %d environment steps: fidelity %.2f (the buffer's commands: %.2f), hypervolume %.4g",
+            spent,
+            metrics["fidelity"],
+            before["fidelity"],
+            metrics["hypervolume"],
+        )
+        return spent
 
     def _fix_observation_statistics(self) -> None:
         """Normalise observations by the warm-up episodes' statistics, in both networks."""

@@ -215,3 +215,36 @@ def test_eval_rewrite_front_puts_this_codes_rollouts_into_the_checkpoint(
     if len(other) > 1:
         with pytest.raises(ValueError, match="must ask the saved front's commands"):
             rewrite_front(folder, other, printed["metrics"])
+
+
+def test_eval_settles_a_front_on_request(tmp_path: Path) -> None:
+    from agent.config import preset_config
+    from agent.pcn import PCNTrainer
+
+    config = preset_config(
+        "ccdst-v0", total_timesteps=1_500, seed=0, eval_every=0, action_head="mse", quantize_actions=False
+    )
+    trainer = PCNTrainer(config)
+    trainer.train()
+    folder = trainer.save(tmp_path / "ck")
+    trainer.close()
+    saved = (folder / "front.json").read_text()
+    plain = json.loads(pcn("eval", str(folder), "--json").stdout)
+    proc = pcn("eval", str(folder), "--json", "--settle", "4")
+    assert proc.returncode == 0, proc.stderr
+    settled = json.loads(proc.stdout)
+    # measured (tests/agent/test_pcn.py has the same run): 5 of 6 delivered as saved, 6 of 6 settled
+    assert plain["metrics"]["fidelity"] == pytest.approx(5 / 6) and "buffer_fidelity" not in plain["metrics"]
+    assert settled["metrics"]["fidelity"] == 1.0
+    assert settled["metrics"]["buffer_fidelity"] == plain["metrics"]["fidelity"]
+    assert settled["metrics"]["hypervolume"] == pytest.approx(plain["metrics"]["hypervolume"])
+    assert sum(a != b for a, b in zip(plain["points"], settled["points"], strict=True)) == 1
+    table = pcn("eval", str(folder), "--settle", "4").stdout
+    assert "buffer_fidelity: 0.833333" in table and table.count(": delivered") == 6
+    for flags, message in (
+        (("--settle", "-1"), "--settle must be at least 0"),
+        (("--settle", "2", "--rewrite-front"), "a settled front asks others"),
+    ):
+        proc = pcn("eval", str(folder), *flags)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert (folder / "front.json").read_text() == saved  # nothing rewritten

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -14,8 +15,9 @@ from agent.evaluation import (
     evaluate_commands,
     fidelity,
     objective_range,
+    settle_commands,
 )
-from agent.metrics import indicators
+from agent.metrics import hypervolume, indicators
 from agent.pcn import make_env
 
 
@@ -132,3 +134,76 @@ def test_recorded_trajectories_are_the_rollouts_steps() -> None:
             assert trajectory.observations.shape == (length, 2) and trajectory.observations.dtype == np.float32
             np.testing.assert_allclose(trajectory.rewards.sum(axis=0), point.achieved_return, rtol=1e-6)
             np.testing.assert_array_equal(trajectory.actions, np.ones((length, 1), np.float32))
+
+
+# --------------------------------------------------------------------------- settling a front
+class EchoEnv(gym.Env):
+    """One step whose reward vector is the action: what a policy delivers is what it does."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
+    action_space = gym.spaces.Box(-20.0, 20.0, (2,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, bool, dict]:
+        return np.zeros(1, dtype=np.float32), np.asarray(action, dtype=np.float32), True, False, {}
+
+
+class RoundingPolicy:
+    """Delivers the second objective as asked; the first rounded down below 7, asked 7-8 it gets 4
+    less, 8-9.5 two less, from 9.5 on always 8: commands it misses, some of which settle."""
+
+    reward_dim = 2
+    continuous = True
+    max_return = np.array([20.0, 20.0], dtype=np.float32)
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        asked = desired_return[:, 0].astype(np.float64)
+        first = np.where(
+            asked >= 9.5, 8.0, np.where(asked >= 8.0, asked - 2.0, np.where(asked >= 7.0, asked - 4.0, np.floor(asked)))
+        )
+        return np.stack([first, desired_return[:, 1]], axis=1).astype(np.float32)
+
+
+def test_settling_replaces_missed_commands_by_nearby_ones_delivered_and_never_shrinks_the_front() -> None:
+    env = EchoEnv()
+    policy = RoundingPolicy()
+    commands = [(np.array(c, dtype=np.float64), 1.0) for c in ([0.0, 10.0], [5.8, 5.0], [9.9, 1.0], [9.0, 0.5])]
+    points = evaluate_commands(policy, env, commands, [0])
+    achieved = [p.achieved_return for p in points]
+    assert achieved == [[0.0, 10.0], [5.0, 5.0], [8.0, 1.0], [7.0, 0.5]]
+    # ranges 9.9 and 9.5: only the first is delivered (the others short by 0.08, 0.19 and 0.20 of 9.9)
+    assert fidelity(np.array([c for c, _ in commands]), np.array(achieved))["fidelity"] == 0.25
+    ref = np.array([-1.0, -1.0])
+
+    settled, outcomes, spent = settle_commands(policy, env, commands, points, lambda n: [0], 4, ref_point=ref)
+    asked = [[float(x) for x in c] for c, _ in settled]
+    # (5.8, 5): lowered to half the tolerance above its outcome, 5 + 0.025 * 9.9, which it delivers (5, 5)
+    assert asked[1] == pytest.approx([5.2475, 5.0]) and outcomes[1].achieved_return == [5.0, 5.0]
+    # (9.9, 1): 8.2475 and 8 get 6.2475 and 6 (missed); 6, asked, gets 6, but in place of (8, 1) that
+    # shrinks the front, so the command stays as it was, missed, with its outcome
+    assert asked[2] == [9.9, 1.0] and outcomes[2].achieved_return == [8.0, 1.0]
+    # (9, 0.5): 7.2475 and 7 get 3.2475 and 3; 3, asked in the third round, gets 3: delivered, and the
+    # outcome it replaces, (7, 0.5), is dominated by (8, 1), so the front loses nothing
+    assert asked[3] == [3.0, 0.5] and outcomes[3].achieved_return == [3.0, 0.5]
+    assert asked[0] == [0.0, 10.0] and outcomes[0] is points[0]
+    # one-step rollouts: 3 tries in the first round, 2 in the second and third, 1 in the fourth
+    assert spent == 8
+    for (command, horizon), point in zip(settled, outcomes, strict=True):
+        assert point.desired_return == [float(x) for x in command] and point.desired_horizon == horizon
+    assert evaluate_commands(policy, env, settled, [0]) == outcomes  # each point is its command's rollout
+    assert fidelity(np.array([c for c, _ in settled]), np.array([p.achieved_return for p in outcomes]))[
+        "fidelity"
+    ] == pytest.approx(0.75)
+    before = hypervolume(np.array(achieved), ref)
+    assert hypervolume(np.array([p.achieved_return for p in outcomes]), ref) == pytest.approx(before)
+
+    # without a reference point only the same trade-off (within the tolerance) replaces a miss
+    settled, outcomes, _ = settle_commands(policy, env, commands, points, lambda n: [0], 4)
+    assert [[float(x) for x in c] for c, _ in settled][3] == [9.0, 0.5]
+    # no rounds, nothing asked again
+    assert settle_commands(policy, env, commands, points, lambda n: [0], 0) == (commands, points, 0)
+    with pytest.raises(ValueError, match="rounds must be >= 0"):
+        settle_commands(policy, env, commands, points, lambda n: [0], -1)

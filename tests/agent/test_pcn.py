@@ -456,3 +456,40 @@ def test_keep_best_by_fidelity_keeps_that_evaluation_of_a_real_run() -> None:
     # all 5 commands (the rule itself, where it differs from the best hypervolume, is tested above)
     assert len(evaluations) == 10 and result.metrics["fidelity"] == 1.0
     trainer.close()
+
+
+def test_settling_the_front_delivers_more_of_it_and_the_checkpoint_keeps_it(tmp_path: Path) -> None:
+    from agent.cli import evaluate_checkpoint
+    from agent.compare import evaluate_pcn
+
+    plain = tiny_trainer(1_500, seed=0)
+    before = plain.train()
+    trainer = tiny_trainer(1_500, seed=0, settle_rounds=4)
+    result = trainer.train()
+    # settling neither trains nor spends the budget: the same network and steps as without it
+    assert result.steps == before.steps
+    for name, value in plain.acting_model.state_dict().items():
+        assert torch.equal(value, trainer.acting_model.state_dict()[name])
+    # measured: 5 of the 6 buffer commands delivered; the sixth, (-4, 5.57) in 4 steps, gets (-5, 5.71)
+    # and, lowered to -4.875 on time, delivers it; the front's hypervolume is unchanged
+    assert before.metrics["fidelity"] == pytest.approx(5 / 6)
+    assert result.metrics["buffer_fidelity"] == before.metrics["fidelity"]
+    assert result.metrics["buffer_mean_shortfall"] == before.metrics["mean_shortfall"]
+    assert result.metrics["fidelity"] == 1.0
+    assert result.metrics["hypervolume"] == pytest.approx(before.metrics["hypervolume"])
+    changed = [
+        (a["desired_return"], b["desired_return"])
+        for a, b in zip(before.front_points, result.front_points, strict=True)
+        if a["desired_return"] != b["desired_return"]
+    ]
+    assert len(changed) == 1 and changed[0][1] == pytest.approx([-4.875, changed[0][0][1]])
+    # the settled commands are the run's: asked again, and from the saved checkpoint, they give its front
+    again = evaluate_pcn(trainer.policy, trainer.eval_env, trainer.evaluation_commands())
+    assert [p["achieved_return"] for p in again] == [p["achieved_return"] for p in result.front_points]
+    path = trainer.save(tmp_path / "ck")
+    replay = evaluate_checkpoint(path, episodes=1, seed=0)
+    assert [p["desired_return"] for p in replay["points"]] == [p["desired_return"] for p in result.front_points]
+    assert replay["metrics"]["fidelity"] == 1.0
+    assert load_checkpoint(path).meta.metrics["buffer_fidelity"] == pytest.approx(5 / 6)
+    plain.close()
+    trainer.close()
