@@ -339,6 +339,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "action_head": "bins",
         "quantize_actions": True,
         "tanh_output": False,
+        # The front's commands are exploring episodes' returns, which no greedy policy repeats in this
+        # chaotic task (0.15-0.25 of them delivered at 300k steps): settle the run's front on what the
+        # policy delivers, keeping every trade-off. Seeds 1-6: 0.90-1.00 delivered after 32 tries a
+        # command, median 0.95, every landing kept (docs/results.md, "Settling the front").
+        "settle_rounds": 32,
     },
     "mo-mountaincarcontinuous-deterministic-v0": {
         "total_timesteps": 200_000,
@@ -381,8 +386,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # The stochastic originals train with the same settings as their deterministic variants, except that the
 # mountain car keeps its last evaluation: with a random start an evaluation is one draw, and the best of
-# several draws is an optimistic one.
-PRESETS["mo-lunar-lander-continuous-v3"] = PRESETS["mo-lunar-lander-continuous-deterministic-v0"]
+# several draws is an optimistic one. Neither settles its front: a settled command would be one lucky draw.
+PRESETS["mo-lunar-lander-continuous-v3"] = {
+    name: value
+    for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
+    if name != "settle_rounds"
+}
 PRESETS["mo-mountaincarcontinuous-v0"] = {
     name: value
     for name, value in PRESETS["mo-mountaincarcontinuous-deterministic-v0"].items()

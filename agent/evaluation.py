@@ -253,17 +253,18 @@ def settle_commands(
     trajectories: list[Trajectory] | None = None,
     ref_point: np.ndarray | None = None,
 ) -> tuple[list[Command], list[FrontPoint], int]:
-    """Settle a front on what the policy delivers. `points` are the rollouts of `commands`; for
-    every command the policy misses (judged as `fidelity` judges, on the ranges of `commands`) up to
-    `rounds` other commands are tried, one a round, the missed ones together: the command lowered
-    to within half the tolerance of what its rollout achieved (objectives it met keep their value,
-    the horizon stays), then lowered to exactly that, then from the third round on the return and
-    length the previous try achieved. A try is taken where it is delivered *and* either its outcome
-    falls short of the original outcome by at most the tolerance on every objective (the same
-    trade-off) or, given `ref_point`, the hypervolume of the front's outcomes with it in place is
-    at least what it was (another trade-off, where that loses nothing: a dominated crash for a
-    dominated crash). So settling gives up no trade-off beyond the tolerance (a missed landing whose achieved return,
-    asked again, crashes stays a missed landing); a command no try settles stays as it was.
+    """Settle a front on what the policy delivers. `points` are the rollouts of `commands`. Each
+    round judges every command as `fidelity` judges it (on the ranges of the commands as they stand
+    then) and tries another one for each it misses, the missed ones together, up to `rounds` tries
+    a command: its command lowered to within half the tolerance of what its rollout achieved
+    (objectives it met keep their value, the horizon stays), then lowered to exactly that, then the
+    return and length the previous try achieved. A try is taken where it is delivered *and* either
+    its outcome falls short of the command's first outcome by at most the tolerance on every
+    objective (the same trade-off) or, given `ref_point`, the hypervolume of the front's outcomes
+    with it in place is at least what it was (another trade-off, where that loses nothing: a
+    dominated crash for a dominated crash). So settling gives up no trade-off beyond the tolerance
+    (a missed landing whose achieved return, asked again, crashes stays a missed landing); a
+    command no try settles stays as it was.
 
     A deterministic policy in a deterministic environment does again what it did, so a settled
     command is one it delivers whenever it is asked; on a stochastic one a try is one draw.
@@ -275,17 +276,11 @@ def settle_commands(
     if len(commands) != len(points):
         raise ValueError(f"{len(points)} points for {len(commands)} commands")
     settled, outcomes, spent = list(commands), list(points), 0
-    if not points:
-        return settled, outcomes, spent
-    desired = np.array([p.desired_return for p in points], dtype=np.float64)
-    achieved = np.array([p.achieved_return for p in points], dtype=np.float64)
-    scale = objective_range(desired)
+    first = [np.asarray(p.achieved_return, dtype=np.float64) for p in points]
+    tried = [0] * len(points)
+    last: dict[int, FrontPoint] = {}
 
-    def delivered(asked: np.ndarray, outcome: np.ndarray) -> bool:
-        return bool(np.all(command_shortfall(asked, outcome, scale) <= tolerance))
-
-    def no_smaller(i: int, outcome: np.ndarray) -> bool:
-        """With a reference point: whether the front's hypervolume holds with `outcome` for point i."""
+    def hypervolume_holds(i: int, outcome: np.ndarray) -> bool:
         if ref_point is None:
             return False
         current = np.array([p.achieved_return for p in outcomes], dtype=np.float64)
@@ -293,29 +288,36 @@ def settle_commands(
         swapped[i] = outcome
         return hypervolume(swapped, ref_point) >= hypervolume(current, ref_point)
 
-    missed = [i for i in range(len(points)) if not delivered(desired[i], achieved[i])]
-    last = {i: outcomes[i] for i in missed}
-    for k in range(rounds):
+    for _ in range(rounds):
+        if not outcomes:
+            break
+        desired = np.array([p.desired_return for p in outcomes], dtype=np.float64)
+        achieved = np.array([p.achieved_return for p in outcomes], dtype=np.float64)
+        scale = objective_range(desired)
+
+        def delivered(asked: np.ndarray, outcome: np.ndarray, scale: np.ndarray = scale) -> bool:
+            return bool(np.all(command_shortfall(asked, outcome, scale) <= tolerance))
+
+        missed = [i for i in range(len(outcomes)) if tried[i] < rounds and not delivered(desired[i], achieved[i])]
         if not missed:
             break
         tries: list[Command] = []
         for i in missed:
-            if k < 2:
-                lowered = np.minimum(desired[i], achieved[i] + (0.5 * tolerance * scale if k == 0 else 0.0))
-                tries.append((lowered, float(commands[i][1])))
+            if tried[i] < 2:
+                margin = 0.5 * tolerance * scale if tried[i] == 0 else 0.0
+                tries.append((np.minimum(desired[i], achieved[i] + margin), float(settled[i][1])))
             else:
-                tries.append((np.asarray(last[i].achieved_return, dtype=np.float64), max(float(last[i].length), 1.0)))
+                previous = last.get(i, outcomes[i])
+                tries.append((np.asarray(previous.achieved_return, dtype=np.float64), max(float(previous.length), 1.0)))
         fresh = evaluate_commands(policy, env, tries, seeds(len(tries)), trajectories=trajectories)
         spent += round(sum(p.length * len(p.achieved_returns) for p in fresh))
-        still = []
         for i, command, point in zip(missed, tries, fresh, strict=True):
+            tried[i] += 1
             outcome = np.asarray(point.achieved_return, dtype=np.float64)
-            if delivered(command[0], outcome) and (delivered(achieved[i], outcome) or no_smaller(i, outcome)):
+            if delivered(command[0], outcome) and (delivered(first[i], outcome) or hypervolume_holds(i, outcome)):
                 settled[i], outcomes[i] = command, point
             else:
-                still.append(i)
                 last[i] = point
-        missed = still
     return settled, outcomes, spent
 
 

@@ -153,6 +153,17 @@ export function frontCountText(points) {
   return dominated ? `${main} · ${dominated} dominated` : main;
 }
 
+/** The share of the front's commands its policy delivers (within 5% of each objective's range), and
+ * for a front settled on what the policy delivers, the share of the commands it was trained on. */
+export function deliveredFact(metrics) {
+  const share = metrics?.fidelity;
+  if (share === undefined || share === null) return null;
+  const before = metrics.buffer_fidelity;
+  const text = `${Math.round(share * 100)}% of the front's commands`;
+  if (before === undefined || before === null) return ["Delivered", text];
+  return ["Delivered", `${text} (settled; ${Math.round(before * 100)}% of the commands it was trained on)`];
+}
+
 function renderFacts() {
   const { summary, front } = state;
   const metrics = summary.metrics ?? {};
@@ -166,6 +177,8 @@ function renderFacts() {
   if (evaluation) facts.push(evaluation);
   if (metrics.hypervolume !== undefined) facts.push(["Hypervolume", fmt(metrics.hypervolume)]);
   if (metrics.hypervolume_ratio !== undefined && metrics.hypervolume_ratio !== null) facts.push(["Vs. best possible", `${Math.round(metrics.hypervolume_ratio * 100)}% of its hypervolume`]);
+  const delivered = deliveredFact(metrics);
+  if (delivered) facts.push(delivered);
   $("#checkpoint-facts").replaceChildren(...facts.flatMap(([term, value]) => [el("div", { class: "fact" }, el("dt", {}, term), el("dd", {}, value))]));
   $("#env-blurb").textContent = envBlurb(summary.env_id);
 }

@@ -31,6 +31,7 @@ def test_every_preset_is_a_valid_config(env_id: str) -> None:
         ({"eval_command_samples": -1}, "eval_command_samples must be >= 0, got -1"),
         ({"front_fraction": 1.5}, "front_fraction must be in [0, 1], got 1.5"),
         ({"polish_updates": -1}, "polish_updates must be >= 0, got -1"),
+        ({"settle_rounds": -2}, "settle_rounds must be >= 0, got -2"),
         ({"ema_decay": 1.0}, "ema_decay must be in [0, 1), got 1.0"),
         ({"learning_rate": 0.0}, "learning_rate must be positive"),
     ],
@@ -40,6 +41,19 @@ def test_validate_rejects_with_the_field_named(changes: dict[str, Any], message:
     with pytest.raises(ValueError) as error:
         config.validate()
     assert message in str(error.value)
+
+
+def test_only_deterministic_presets_settle_their_fronts() -> None:
+    from agent.reliability import DETERMINISTIC_ENV_IDS
+
+    settling = {env_id for env_id in PRESETS if preset_config(env_id).settle_rounds}
+    assert settling == {"mo-lunar-lander-continuous-deterministic-v0"}
+    assert settling <= set(DETERMINISTIC_ENV_IDS)
+    # the stochastic lander shares everything else with its deterministic variant
+    stochastic = preset_config("mo-lunar-lander-continuous-v3").to_dict()
+    deterministic = preset_config("mo-lunar-lander-continuous-deterministic-v0").to_dict()
+    differing = {k for k in stochastic if stochastic[k] != deterministic[k]}
+    assert differing == {"env_id", "settle_rounds"}
 
 
 def test_the_defaults_and_the_edges_of_each_range_are_valid() -> None:

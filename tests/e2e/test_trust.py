@@ -476,6 +476,22 @@ def test_the_monitor_headline_is_the_returned_networks_and_progress_reads_right(
     assert number(fact.inner_text()) == pytest.approx(shown)
 
 
+def test_explore_says_how_much_of_the_front_its_policy_delivers(page: Any, server: Server) -> None:
+    # CCDST's preset keeps the front it evaluated; the lander's settles it (settle_rounds), so the page
+    # names both shares: of the front it shows, and of the commands it was trained on
+    for checkpoint in (CCDST, LANDER):
+        metrics = server.get(f"/api/checkpoints/{checkpoint}")["metrics"]
+        page.goto(f"/?checkpoint={checkpoint}")
+        fact = page.locator("#checkpoint-facts .fact", has_text="Delivered").first.locator("dd")
+        text = fact.inner_text()
+        assert text.startswith(f"{round(metrics['fidelity'] * 100)}% of the front's commands"), text
+        if checkpoint == LANDER:
+            assert metrics.get("buffer_fidelity") is not None
+            assert f"(settled; {round(metrics['buffer_fidelity'] * 100)}% of the commands it was trained on)" in text
+        else:
+            assert "buffer_fidelity" not in metrics and "settled" not in text
+
+
 # ----------------------------------------------------------------------------- 15. the monitor on 4 objectives
 def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_through(
     page: Any, server: Server
