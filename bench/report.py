@@ -78,6 +78,9 @@ def table(env: str, by_algorithm: dict[str, list[dict[str, Any]]]) -> list[str]:
             extra = f"best time objective {spread(fastest)} (goal reached if > -999)"
         delivered = [fidelity(r) for r in runs]
         delivered_text = f"{statistics.median(delivered):.2f}" if all(d is not None for d in delivered) else "n/a"
+        before = metric("buffer_fidelity")
+        if before and len(before) == len(runs):  # a settled front: the share of the buffer's commands too
+            delivered_text += f" (settled; of the buffer's commands {statistics.median(before):.2f})"
         wall = statistics.median(r["train_seconds"] for r in runs)
         rate = statistics.median(r["steps_per_second"] for r in runs)
         steps = sorted({r["budget"] for r in runs})
