@@ -26,6 +26,10 @@ time and by CPU time (the process's own user and system time, which other jobs o
 do not inflate):
 
     .venv/bin/python bench/train_throughput.py --whole-process --steps 100000 --repeats 3
+
+`--training-only` adds a third process per run, morl-baselines' PCN with its periodic evaluation and
+saving patched out (4. above), so one run shows how much of the as-shipped ratio is the machine's
+cost of that evaluation and saving, which moves from machine to machine, and how much the loops'.
 """
 
 from __future__ import annotations
@@ -101,6 +105,7 @@ def this_pcn(steps: int, seed: int) -> float:
         exploration_cutoff=0,
         sample_by="episode",  # as morl-baselines' PCN samples, whatever the preset says
         front_fraction=0.0,
+        settle_rounds=0,  # the preset settles its front after training; morl-baselines' PCN does not
         torch_threads=1,
         **HYPER,
         **HEAD,
@@ -172,6 +177,7 @@ def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:
         "exploration-cutoff": 0,
         "sample-by": "episode",
         "front-fraction": 0.0,
+        "settle-rounds": 0,
         "torch-threads": 1,
         **{name.replace("_", "-"): value for name, value in HYPER.items()},
         "action-head": HEAD["action_head"],
@@ -198,30 +204,35 @@ def timed_process(argv: list[str]) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def whole_processes(steps: int, repeats: int) -> dict[str, float]:
+def whole_processes(steps: int, repeats: int, training_only: bool = False) -> dict[str, float]:
+    """Fresh processes, alternating run by run: `pcn train`, morl-baselines' PCN as shipped and, with
+    `training_only`, morl-baselines' PCN with its periodic evaluation and saving patched out (how
+    much of the as-shipped ratio is that machine's evaluation and disk, and how much the loops')."""
     runs: dict[str, list[tuple[float, float]]] = {"ours": [], "morl_baselines": []}
+    if training_only:
+        runs["morl_baselines_training_only"] = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(repeats):
             runs["ours"].append(timed_process(pcn_train_argv(steps, seed, Path(tmp) / f"ck{seed}")))
             child = [sys.executable, __file__, "--child-morl", "--steps", str(steps), "--seed", str(seed)]
             runs["morl_baselines"].append(timed_process(child))
-            (ours_wall, ours_cpu), (theirs_wall, theirs_cpu) = runs["ours"][-1], runs["morl_baselines"][-1]
-            print(
-                f"seed {seed}: pcn train {ours_wall:.1f} s wall, {ours_cpu:.1f} s CPU; "
-                f"morl-baselines PCN {theirs_wall:.1f} s wall, {theirs_cpu:.1f} s CPU",
-                flush=True,
+            if training_only:
+                runs["morl_baselines_training_only"].append(timed_process([*child, "--child-training-only"]))
+            line = ", ".join(
+                f"{name} {timings[-1][0]:.1f} s wall, {timings[-1][1]:.1f} s CPU" for name, timings in runs.items()
             )
+            print(f"seed {seed}: {line}", flush=True)
     figures: dict[str, float] = {}
     for name, timings in runs.items():
         figures[f"{name}_wall"] = steps / statistics.median(wall for wall, _ in timings)
         figures[f"{name}_cpu"] = steps / statistics.median(cpu for _, cpu in timings)
     for kind in ("wall", "cpu"):
-        figures[f"ours_vs_morl_baselines_{kind}"] = figures[f"ours_{kind}"] / figures[f"morl_baselines_{kind}"]
-        print(
-            f"{kind:>4}: pcn train {figures[f'ours_{kind}']:.0f} steps/s, morl-baselines PCN "
-            f"{figures[f'morl_baselines_{kind}']:.0f} steps/s (medians), "
-            f"ratio {figures[f'ours_vs_morl_baselines_{kind}']:.1f}x"
-        )
+        for peer in [name for name in runs if name != "ours"]:
+            figures[f"ours_vs_{peer}_{kind}"] = figures[f"ours_{kind}"] / figures[f"{peer}_{kind}"]
+            print(
+                f"{kind:>4}: pcn train {figures[f'ours_{kind}']:.0f} steps/s, {peer} "
+                f"{figures[f'{peer}_{kind}']:.0f} steps/s (medians), ratio {figures[f'ours_vs_{peer}_{kind}']:.1f}x"
+            )
     return figures
 
 
@@ -244,13 +255,19 @@ def main() -> None:
         default="mse",
         help="this PCN's action head: mse, morl-baselines' own (default), or preset, the lander preset's bins",
     )
+    parser.add_argument(
+        "--training-only",
+        action="store_true",
+        help="with --whole-process: also time morl-baselines' PCN with its periodic evaluation and saving patched out",
+    )
     parser.add_argument("--child-morl", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--child-training-only", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(1)
     HEAD.update(HEADS[args.head])
     if args.child_morl:  # one run of morl-baselines' PCN as shipped, for --whole-process
-        morl_baselines_pcn(args.steps, args.seed, training_only=False)
+        morl_baselines_pcn(args.steps, args.seed, training_only=args.child_training_only)
         return
     if args.whole_process:
         print(
@@ -262,7 +279,7 @@ def main() -> None:
             "head": args.head,
             "steps": args.steps,
             "repeats": args.repeats,
-            **whole_processes(args.steps, args.repeats),
+            **whole_processes(args.steps, args.repeats, args.training_only),
         }
         if args.json:
             args.json.write_text(json.dumps(figures, indent=2))
