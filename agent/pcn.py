@@ -27,7 +27,7 @@ from agent.buffer import Batch, EpisodeBuffer, crowding_distance, non_dominated_
 from agent.callbacks import Callback
 from agent.commands import advance_command, choose_commands, sample_evaluation_commands
 from agent.config import PCNConfig
-from agent.evaluation import Scorer, Trajectory, evaluate_commands, fidelity, point_dicts, settle_commands
+from agent.evaluation import Scorer, Trajectory, evaluate_commands, point_dicts, settle_commands
 from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
@@ -543,10 +543,8 @@ class PCNTrainer:
             self.config.settle_rounds,
             ref_point=self.scorer.ref_point,
         )
-        before = fidelity(
-            np.array([p.desired_return for p in asked]).reshape(count, -1),
-            np.array([p.achieved_return for p in asked]).reshape(count, -1),
-        )
+        # the evaluated front's own shares (its sampled commands' points included, as in its fidelity)
+        before = {name: self.last_eval.get(name, math.nan) for name in ("fidelity", "mean_shortfall")}
         metrics = self.scorer.score(settled + extra)
         metrics.update({f"buffer_{name}": value for name, value in before.items()})
         self.settled, self.last_commands = commands, commands
