@@ -30,6 +30,8 @@ logger = logging.getLogger(__name__)
 
 KEPT_STEP = "eval/kept_step"
 """The step of the evaluation a keep_best run returned, logged at the run's last step."""
+SETTLED_PREFIX = "settled/"
+"""The settled front's indicators (a run with `settle_rounds`), logged once at the run's last step."""
 
 
 class Callback:
@@ -50,6 +52,11 @@ class Callback:
         """After each evaluation, before `on_evaluation`: the network just evaluated and the checkpoint
         metadata describing it (what `agent.checkpoint.save_checkpoint` takes), valid during the call."""
 
+    def on_settled(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
+        """Once, after `settle_rounds` settled the run's front (`PCNTrainer.settle_front`), before
+        `on_train_end`: the settled front's indicators (`buffer_fidelity` among them) and points,
+        the run's result and its checkpoint's."""
+
     def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         """Once, with status finished, stopped or failed; `kept_step` is the step of the evaluation
         a keep_best run returned (None when the run returns its last evaluation)."""
@@ -61,10 +68,12 @@ def record_run_rows(
     train: Iterable[TrainRow] = (),
     evaluations: Iterable[EvalRow] = (),
     kept: tuple[int, int] | None = None,
+    settled: tuple[int, dict[str, float]] | None = None,
 ) -> None:
     """Write rows of a run into the store under `pcn train`'s metric names: `train/<name>` per
-    iteration (one transaction for all of them), `eval/<name>` and the front per evaluation, and
-    `eval/kept_step` at step `kept[0]` with value `kept[1]`."""
+    iteration (one transaction for all of them), `eval/<name>` and the front per evaluation,
+    `eval/kept_step` at step `kept[0]` with value `kept[1]`, and a settled front's indicators as
+    `settled/<name>` at step `settled[0]`."""
     rows = [(step, {f"train/{k}": v for k, v in metrics.items()}) for step, metrics in train]
     if rows:
         store.log_metrics_many(run_id, rows)
@@ -73,6 +82,8 @@ def record_run_rows(
         store.log_front(run_id, step, points)
     if kept is not None:
         store.log_metrics(run_id, kept[0], {KEPT_STEP: float(kept[1])})
+    if settled is not None:
+        store.log_metrics(run_id, settled[0], {f"{SETTLED_PREFIX}{k}": v for k, v in settled[1].items()})
 
 
 class StoreCallback(Callback):
@@ -118,6 +129,10 @@ class StoreCallback(Callback):
     def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
         self._flush()
         record_run_rows(self.store, self.run_id, evaluations=[(step, metrics, points)])
+
+    def on_settled(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
+        self._flush()
+        record_run_rows(self.store, self.run_id, settled=(step, metrics))
 
     def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         self._flush()

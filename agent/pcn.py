@@ -549,6 +549,8 @@ class PCNTrainer:
         metrics.update({f"buffer_{name}": value for name, value in before.items()})
         self.settled, self.last_commands = commands, commands
         self.last_eval, self.last_points = metrics, point_dicts(settled + extra)
+        for callback in self.callbacks:
+            callback.on_settled(self.global_step, metrics, self.last_points)
         logger.info(
             "settled the front in %d environment steps: fidelity %.2f (the buffer's commands: %.2f), hypervolume %.4g",
             spent,

@@ -22,7 +22,7 @@ const CURVES = [
   },
   {
     id: "fidelity", title: "Commands delivered", explain: "Share of the front's commands whose rollout reached the asked return on every objective, within 5% of that objective's range. Higher is better.",
-    series: [{ metric: "eval/fidelity", name: "delivered" }],
+    series: [{ metric: "eval/fidelity", name: "delivered" }, { metric: "settled/fidelity", name: "settled front (the run's result)", color: COLORS.achieved }],
   },
   {
     id: "loss", title: "Training loss", explain: "How far the network is from imitating its best episodes. Lower is better; it often rises as new episodes arrive.",
@@ -338,8 +338,21 @@ function drawCurves() {
       headline.textContent = `kept ${fmt(kept)}`;
       headline.title = `the kept evaluation's (the run's result); the latest is ${fmt(last)}`;
     }
-    headline.dataset.value = String(kept ?? last ?? "");
+    // A run that settled its front (settle_rounds) returns the settled front: its numbers are the checkpoint's.
+    const settled = settledValue(series[0].meta);
+    if (settled !== null) {
+      headline.textContent = `settled ${fmt(settled)}`;
+      headline.title = `the settled front's (the run's result and its checkpoint's); the ${kept !== null ? "kept" : "latest"} evaluation's is ${fmt(kept ?? last)}`;
+    }
+    headline.dataset.value = String(settled ?? kept ?? last ?? "");
   }
+}
+
+/** The settled front's value of an evaluation metric ("eval/fidelity" -> "settled/fidelity"), or null. */
+function settledValue(metric) {
+  if (!metric?.startsWith("eval/")) return null;
+  const settled = state.metrics.get(`settled/${metric.slice(5)}`);
+  return settled?.y.length ? settled.y.at(-1) : null;
 }
 
 /** The step of the evaluation a keep_best run returned (its checkpoint's network), or null. */

@@ -116,13 +116,14 @@ class _SweepStoreWriter:
 
     def on_trial_result(self, iteration: int, trials: list, trial: Any, result: dict, **info: Any) -> None:
         run_id = self.runs.get(trial.trial_id) or self._open_run(trial)
-        kept = result.get("kept")
+        kept, settled = result.get("kept"), result.get("settled")
         record_run_rows(  # as StoreCallback does for `pcn train`; one transaction for the training rows
             self.store,
             run_id,
             train=result.get("train", []),
             evaluations=result.get("evals", []),
             kept=None if kept is None else (int(kept[0]), int(kept[1])),
+            settled=None if settled is None else (int(settled[0]), dict(settled[1])),
         )
 
     def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:

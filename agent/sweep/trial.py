@@ -27,7 +27,8 @@ class TuneReportCallback(Callback):
     Training rows are batched to about one report a second (each report is a round trip to the
     driver); evaluations go at once, so the dashboard sees them live. The last report carries the
     step of the evaluation a keep_best run returned (`kept`), which the driver records as
-    `eval/kept_step`, as `pcn train` does.
+    `eval/kept_step`, and a settled front's indicators (`settled`, recorded as `settled/<name>`), as
+    `pcn train` does.
     """
 
     def __init__(self, report_seconds: float = REPORT_SECONDS) -> None:
@@ -37,6 +38,7 @@ class TuneReportCallback(Callback):
         self._step = 0
         self._last_eval: dict[str, float] = {}
         self._kept: list[int] | None = None
+        self._settled: list[Any] | None = None
         self._last_report = time.monotonic()
 
     def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
@@ -49,6 +51,9 @@ class TuneReportCallback(Callback):
         self._step, self._last_eval = step, dict(metrics)
         self._evals.append([step, dict(metrics), points])
         self.report()
+
+    def on_settled(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
+        self._settled = [step, dict(metrics)]
 
     def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         self._step = step
@@ -70,6 +75,8 @@ class TuneReportCallback(Callback):
         }
         if status != "running" and self._kept is not None:
             result["kept"] = self._kept
+        if status != "running" and self._settled is not None:
+            result["settled"] = self._settled
         ray.tune.report(result, checkpoint=checkpoint)
         self._train, self._evals = [], []
         self._last_report = time.monotonic()

@@ -70,6 +70,9 @@ class Recorder(Callback):
     def on_evaluation(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
         self.calls.append(("evaluation", (step, metrics, points)))
 
+    def on_settled(self, step: int, metrics: dict[str, float], points: list[dict[str, Any]]) -> None:
+        self.calls.append(("settled", (step, metrics, points)))
+
     def on_train_end(self, step: int, status: str, kept_step: int | None) -> None:
         self.calls.append(("end", (step, status, kept_step)))
 
@@ -77,7 +80,7 @@ class Recorder(Callback):
 def test_the_trainer_hands_callbacks_values_not_itself() -> None:
     from agent.pcn import PCNTrainer
 
-    for hook in ("on_train_start", "on_iteration", "on_evaluation", "on_train_end"):
+    for hook in ("on_train_start", "on_iteration", "on_evaluation", "on_settled", "on_train_end"):
         assert "trainer" not in inspect.signature(getattr(Callback, hook)).parameters
     config = preset_config("ccdst-v0", total_timesteps=300, seed=0, eval_every=150, keep_best=True)
     recorder = Recorder()
@@ -88,6 +91,7 @@ def test_the_trainer_hands_callbacks_values_not_itself() -> None:
         trainer.close()
     kinds = [kind for kind, _ in recorder.calls]
     assert kinds[0] == "start" and kinds[-1] == "end" and "iteration" in kinds and "evaluation" in kinds
+    assert "settled" not in kinds  # CCDST's preset does not settle
     assert recorder.calls[0][1][0] is config
     iteration_steps = [args[0] for kind, args in recorder.calls if kind == "iteration"]
     assert iteration_steps == sorted(iteration_steps) and all(isinstance(s, int) for s in iteration_steps)
@@ -97,3 +101,36 @@ def test_the_trainer_hands_callbacks_values_not_itself() -> None:
     # keep_best: the kept evaluation's step is one of the evaluations' steps, the best by hypervolume
     best = max(evaluations, key=lambda e: (e[1]["hypervolume"], e[0]))
     assert kept_step == best[0] and result.metrics == best[1]
+
+
+def test_a_settled_front_reaches_the_callbacks_and_the_store_before_the_end(tmp_path: Path) -> None:
+    from agent.pcn import PCNTrainer
+
+    store = RunStore(tmp_path / "store.sqlite")
+    config = preset_config(
+        "ccdst-v0",
+        total_timesteps=1_500,
+        seed=0,
+        eval_every=0,
+        action_head="mse",
+        quantize_actions=False,
+        settle_rounds=4,
+    )
+    run_id = store.create_run("ccdst-v0", config.to_dict())
+    recorder = Recorder()
+    trainer = PCNTrainer(config, [recorder, StoreCallback(store, run_id)])
+    try:
+        result = trainer.train()
+    finally:
+        trainer.close()
+    kinds = [kind for kind, _ in recorder.calls]
+    assert kinds[-2:] == ["settled", "end"] and kinds.count("settled") == 1
+    step, metrics, points = recorder.calls[-2][1]
+    assert step == result.steps and metrics == result.metrics and points == result.front_points
+    # measured (tests/agent/test_pcn.py has the same run): 5 of 6 commands delivered as evaluated, 6 settled
+    settled = {name: value for at, name, value in rows(store, run_id) if name.startswith("settled/")}
+    assert settled["settled/fidelity"] == 1.0 and settled["settled/buffer_fidelity"] == 5 / 6
+    assert settled["settled/hypervolume"] == result.metrics["hypervolume"]
+    assert {at for at, name, _ in rows(store, run_id) if name.startswith("settled/")} == {result.steps}
+    evaluated = [value for _, name, value in rows(store, run_id) if name == "eval/fidelity"]
+    assert evaluated == [5 / 6]  # the evaluation's own row is as it was

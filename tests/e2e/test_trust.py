@@ -492,6 +492,26 @@ def test_explore_says_how_much_of_the_front_its_policy_delivers(page: Any, serve
             assert "buffer_fidelity" not in metrics and "settled" not in text
 
 
+def test_the_monitor_names_a_settled_fronts_numbers_the_checkpoints(page: Any, server: Server) -> None:
+    # the lander's preset settles the run's front at the end: the monitor's headlines are then the
+    # settled front's, which are its checkpoint's, and the fidelity chart shows that point too
+    lander = server.get(f"/api/checkpoints/{LANDER}")["metrics"]
+    page.goto(f"/monitor.html?run={LANDER}-run")
+    page.wait_for_function("() => Number(document.getElementById('curve-fidelity').dataset.points) > 0")
+    page.wait_for_function("() => document.getElementById('latest-fidelity').textContent.startsWith('settled')")
+    headline = page.locator("#latest-fidelity")
+    assert float(headline.get_attribute("data-value")) == pytest.approx(lander["fidelity"])
+    hypervolume = page.locator("#latest-hypervolume")
+    assert hypervolume.inner_text().startswith("settled")
+    assert float(hypervolume.get_attribute("data-value")) == pytest.approx(lander["hypervolume"])
+    names = page.evaluate("() => document.getElementById('curve-fidelity').data.map((t) => t.name)")
+    assert "settled front (the run's result)" in names
+    # CCDST's preset does not settle: its headline is the evaluation's
+    page.goto(f"/monitor.html?run={CCDST}-run")
+    page.wait_for_function("() => Number(document.getElementById('curve-fidelity').dataset.points) > 0")
+    assert not page.locator("#latest-fidelity").inner_text().startswith("settled")
+
+
 # ----------------------------------------------------------------------------- 15. the monitor on 4 objectives
 def test_the_monitor_draws_four_objectives_as_explore_does_and_its_points_click_through(
     page: Any, server: Server
