@@ -382,6 +382,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         # (docs/results.md, "Polishing on the front"), its rollouts charged to the budget.
         "keep_best": True,
         "keep_best_by": "fidelity",
+        # What misses remain are a step late or a little fuel over: settling the front asks a nearby
+        # command it delivers (seed 5 at 100k: 0.86 -> 1.00, hypervolume unchanged; "Settling the front").
+        "settle_rounds": 32,
     },
 }
 # The stochastic originals train with the same settings as their deterministic variants, except that the
@@ -395,7 +398,7 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
 PRESETS["mo-mountaincarcontinuous-v0"] = {
     name: value
     for name, value in PRESETS["mo-mountaincarcontinuous-deterministic-v0"].items()
-    if name not in ("keep_best", "keep_best_by")
+    if name not in ("keep_best", "keep_best_by", "settle_rounds")
 }
 
 # The original PCN's benchmarks (discrete actions), with mo-gymnasium's true fronts (agent.envs.known_front).
