@@ -256,8 +256,9 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=0,
         metavar="ROUNDS",
-        help="settle the front on what the policy delivers: ask each missed command's achieved return "
-        "and length again, up to ROUNDS times (agent.evaluation.settle_commands); the buffer's commands' "
+        help="settle the front on what the policy delivers: for each missed command try up to ROUNDS "
+        "nearby ones (lowered to its outcome, then the tries' outcomes), taking one delivered with the same "
+        "trade-off or no smaller hypervolume (agent.evaluation.settle_commands); the saved commands' "
         "fidelity is reported as buffer_fidelity",
     )
     p.add_argument(

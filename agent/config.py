@@ -164,14 +164,15 @@ class PCNConfig:
     """Evaluations whose networks a recorded run keeps, for time travel (next to the run store, in
     runs/<run id>/evals/<step>/); past it old ones are thinned evenly (0: keep none)."""
     settle_rounds: int = 0
-    """Settle each evaluation's front on what the policy delivers: a command it misses (by
-    fidelity's 5% test) is replaced by the return and length its rollout achieved and asked again,
-    up to this many times (0: off; `agent.evaluation.settle_commands`). The front then offers the
-    outcomes of the policy's own greedy episodes, which a deterministic policy repeats, where the
-    buffer's returns are those of exploring episodes, which in a chaotic task no greedy policy
-    repeats; `buffer_fidelity` still reports the buffer's commands. The re-asked rollouts count
-    towards `total_timesteps` as `keep_best` counts evaluations. For deterministic environments:
-    on a stochastic one asking again draws another episode."""
+    """Settle the run's front on what the policy delivers, once, after training (and `keep_best`'s
+    choice): for each command it misses (by fidelity's 5% test) up to this many nearby commands are
+    tried, the command lowered to its outcome, then the outcomes of the tries, and one is taken
+    where it is delivered with the same trade-off or with the front's hypervolume no smaller (0:
+    off; `agent.evaluation.settle_commands`). The buffer's returns are those of exploring episodes,
+    which in a chaotic task no greedy policy repeats; the settled front offers commands it was seen
+    to deliver. The metrics keep the evaluated commands' own share as `buffer_fidelity`. The tries
+    neither train nor choose the network and are not charged to `total_timesteps`. For
+    deterministic environments: on a stochastic one a try is one draw."""
     eval_command_samples: int = 0
     """Extra commands per evaluation, drawn the way training draws its commands (a top
     non-dominated return with one objective raised by up to one standard deviation); those whose

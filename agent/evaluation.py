@@ -21,10 +21,11 @@ command asks the same value it is that value's magnitude (1 where that is 0), so
 is still judged on a sensible scale.
 
 A front can also be *settled* on what the policy delivers (`settle_commands`): a command it misses
-is replaced, where one is found, by a nearby command it delivers with the same outcome. Fidelity on the buffer's own
-commands asks whether the policy repeats the buffer's episodes (exploring ones, in training);
-fidelity on a settled front asks whether the trade-offs the front offers are ones the policy
-delivers when asked, which is what a person clicking a point of it gets.
+is replaced, where one is found, by a nearby command it delivers, with the same trade-off or with
+the front's hypervolume no smaller. Fidelity on the buffer's own commands asks whether the policy
+repeats the buffer's episodes (exploring ones, in training); fidelity on a settled front asks
+whether the trade-offs the front offers are ones the policy delivers when asked, which is what a
+person clicking a point of it gets.
 """
 
 from __future__ import annotations
