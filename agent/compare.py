@@ -131,6 +131,14 @@ def _bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
     return env.action_space.low.astype(np.float32), env.action_space.high.astype(np.float32)
 
 
+def _seeded(env: Any, seed: int) -> Any:
+    """`env` with its reset and action-space draws seeded: morl-baselines' agents reset it without a
+    seed and sample its action space for their warm-up actions, so unseeded runs of one seed differ."""
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return env
+
+
 def _curve_entry(step: int, points: list[dict[str, Any]], env_id: str) -> dict[str, float]:
     metrics = _score(points, env_id)
     entry = {"step": float(step)}
@@ -175,9 +183,9 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0, overrides: dic
     from agent.callbacks import Callback
     from agent.pcn import PCNTrainer
 
-    config = preset_config(
-        env_id, total_timesteps=steps, seed=seed, eval_every=max(steps // CURVE_POINTS, 1), **(overrides or {})
-    )
+    # evaluated as often as the other algorithms' curves unless a variant sets its own cadence
+    fields = {"eval_every": max(steps // CURVE_POINTS, 1), **(overrides or {})}
+    config = preset_config(env_id, total_timesteps=steps, seed=seed, **fields)
     curve: list[dict[str, float]] = []
 
     class CurveCallback(Callback):
@@ -203,11 +211,16 @@ def _morl_pcn_commands(morl: Any, limit: int) -> list[tuple[np.ndarray, float]]:
     return [(returns[i].astype(np.float32), float(lengths[i])) for i in chosen][:limit]
 
 
-def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best: bool = False) -> Result:
-    """morl-baselines' PCN with this PCN's preset sizes. With `keep_best`, the same device as this
-    PCN's `keep_best`: every steps/CURVE_POINTS steps (and at the end) its network is evaluated on
-    its buffer's commands, those rollouts are charged to its step count, and the best evaluation by
-    hypervolume (the later one on ties) is the network and commands that are returned."""
+def run_morl_pcn(
+    env_id: str, seed: int, steps: int, samples: int = 0, keep_best: bool = False, curve_points: int = CURVE_POINTS
+) -> Result:
+    """morl-baselines' PCN with this PCN's preset sizes. Every steps/curve_points steps its network
+    is evaluated on its buffer's commands for the learning curve, with greedy rollouts on the
+    evaluation environment (no random draws, so its training runs as it would without them). As
+    shipped, those rollouts are not charged and their time is not counted, as CAPQL's curve's are
+    not. With `keep_best`, the same device as this PCN's `keep_best`: the rollouts are charged to its
+    step count, and the best evaluation by hypervolume (the later one on ties, the end's included) is
+    the network and commands that are returned."""
     import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
@@ -224,7 +237,7 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
         "scaling_factor": preset.scaling_factor,
         "max_return": preset.max_return,
     }
-    env, eval_env = mo_gym.make(env_id), mo_gym.make(env_id)
+    env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
     np.random.seed(seed)  # its continuous noise comes from numpy's global generator
     torch.manual_seed(seed)
     morl = PCN(
@@ -242,29 +255,33 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
     policy = MorlPCNPolicy(morl, np.array(hyper["max_return"]), low, high)
     best: tuple[float, dict[str, torch.Tensor], list[tuple[np.ndarray, float]]] | None = None
     curve: list[dict[str, float]] = []
+    uncounted = 0.0  # seconds of the curve's evaluations where they are not charged
 
-    def evaluate_and_keep() -> None:
-        nonlocal best
+    def evaluate() -> None:
+        nonlocal best, uncounted
+        began = time.perf_counter()
         commands = _morl_pcn_commands(morl, preset.eval_max_points)
         points = evaluate_pcn(policy, eval_env, commands)
-        morl.global_step += int(sum(p["length"] for p in points))
+        if keep_best:
+            morl.global_step += int(sum(p["length"] for p in points))
         entry = _curve_entry(morl.global_step, points, env_id)
         curve.append(entry)
-        metrics = entry
-        if best is None or metrics["hypervolume"] >= best[0]:
+        if keep_best and (best is None or entry["hypervolume"] >= best[0]):
             weights = {k: v.detach().clone() for k, v in morl.model.state_dict().items()}
-            best = (metrics["hypervolume"], weights, commands)
+            best = (entry["hypervolume"], weights, commands)
+        if not keep_best:
+            uncounted += time.perf_counter() - began
 
-    if keep_best:
+    if curve_points > 0:
         # called once per iteration, after its model updates and before it collects
         choose_commands = morl._choose_commands
-        every = max(steps // CURVE_POINTS, 1)
+        every = max(steps // curve_points, 1)
         next_eval = every
 
         def choose_and_evaluate(num_episodes: int) -> Any:
             nonlocal next_eval
             if morl.global_step >= next_eval:
-                evaluate_and_keep()
+                evaluate()
                 next_eval += every
             return choose_commands(num_episodes)
 
@@ -282,16 +299,18 @@ def run_morl_pcn(env_id: str, seed: int, steps: int, samples: int = 0, keep_best
             max_buffer_size=hyper["max_buffer_size"],
         )
     if keep_best:
-        evaluate_and_keep()  # the last network is a candidate too
+        evaluate()  # the last network is a candidate too
         assert best is not None
         _, weights, commands = best
         morl.model.load_state_dict(weights)
     else:
         commands = _morl_pcn_commands(morl, preset.eval_max_points)
-    elapsed = time.perf_counter() - start
-    commands = with_samples(commands, env_id, seed, samples)
+    elapsed = time.perf_counter() - start - uncounted
+    points = evaluate_pcn(policy, eval_env, with_samples(commands, env_id, seed, samples))
+    if not keep_best and curve_points > 0:  # the curve ends on the returned network, as CAPQL's does
+        curve.append(_curve_entry(morl.global_step, points[: len(commands)], env_id))  # the buffer's, first
     hyper = {**hyper, "keep_best": keep_best}
-    return Result(evaluate_pcn(policy, eval_env, commands), int(morl.global_step), elapsed, hyper, curve)
+    return Result(points, int(morl.global_step), elapsed, hyper, curve)
 
 
 CAPQL_HYPER = {
@@ -317,7 +336,7 @@ def run_capql(env_id: str, seed: int, steps: int) -> Result:
 
     from agent.metrics import equally_spaced_weights
 
-    env, eval_env = mo_gym.make(env_id), mo_gym.make(env_id)
+    env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
     torch.manual_seed(seed)
     capql = CAPQL(env, log=False, seed=seed, device="cpu", **CAPQL_HYPER)
     low, high = _bounds(eval_env)

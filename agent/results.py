@@ -37,6 +37,9 @@ ALGORITHM_LABELS = {
     "morl-pcn-best": "morl-baselines PCN, keeping its best evaluation",
     # this PCN with the presets of 2026-12-13 (the regression head everywhere): the "pcn" files of then
     "pcn-first": "pcn-explorer PCN, the first presets (2026-12-13: the regression head)",
+    # the lander at the landing target's budget (`pcn compare --steps 300000`, filed under these names)
+    "pcn-300k": "pcn-explorer PCN, 300k steps",
+    "capql-300k": "CAPQL, 300k steps",
     # variants of this PCN's preset (`pcn compare --pcn-set ... --name NAME`)
     "pcn-norm": "pcn-explorer PCN, normalised observations, a quarter of each batch from the front",
     "pcn-norm-binsq": "pcn-explorer PCN, as pcn-norm with the quantized bins head",

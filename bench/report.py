@@ -2,7 +2,8 @@
 
 Reads docs/results/data/<env>/<algorithm>-seed<k>.json and writes
 docs/results/generated.md (tables: mean ± standard deviation over seeds, medians of speed) and
-docs/results/<env>-curves.png / <env>-fronts.png. docs/results.md includes the tables by copy.
+docs/results/<env>-curves.png / <env>-fronts.png (curves of runs with a larger budget than the
+smallest in <env>-curves-<budget>.png, e.g. -300k). docs/results.md includes the tables by copy.
 
     .venv/bin/python bench/report.py
 """
@@ -112,39 +113,61 @@ def save(fig: Any, path: Path) -> Path:
     return path
 
 
-def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path | None:
-    with_curves = {a: runs for a, runs in by_algorithm.items() if any(r["curve"] for r in runs)}
-    if not with_curves:
-        return None
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
-    for algorithm in [a for a in ORDER if a in with_curves]:
-        for k, run in enumerate(sorted(with_curves[algorithm], key=lambda r: r["seed"])):
-            steps = [p["step"] for p in run["curve"]]
-            for ax, name in zip(axes, ("hypervolume", "expected_utility", "fidelity"), strict=True):
-                if any(p.get(name) is None for p in run["curve"]):
-                    continue  # curves written before fidelity was recorded
-                ax.plot(
-                    steps,
-                    [p[name] for p in run["curve"]],
-                    color=f"C{ORDER.index(algorithm)}",
-                    alpha=0.8,
-                    label=LABELS[algorithm] if k == 0 else None,
-                )
-    for ax, name in zip(axes, ("hypervolume", "expected utility", "commands delivered"), strict=True):
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-    handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=8, frameon=False)
-    fig.suptitle(f"{ENV_LABELS.get(env, env)}: evaluation during training (one line per seed)")
-    fig.tight_layout(rect=(0, 0.06 * ((len(labels) + 2) // 3 + 1), 1, 1))
-    fig.savefig(out / f"{env}-curves.png", dpi=110)
-    plt.close(fig)
-    return out / f"{env}-curves.png"
+def colours(algorithms: list[str]) -> dict[str, Any]:
+    """One distinct colour per algorithm of a figure, in ORDER (tab10, then tab20's lighter shades)."""
+    palette = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("tab20")(2 * i + 1) for i in range(10)]
+    present = [a for a in ORDER if a in algorithms]
+    return {a: palette[i % len(palette)] for i, a in enumerate(present)}
+
+
+def budget_suffix(budget: int, smallest: int) -> str:
+    """The curves of the smallest budget keep the plain file name; others are named by their budget."""
+    return "" if budget == smallest else f"-{budget // 1000}k" if budget % 1000 == 0 else f"-{budget}"
+
+
+def plot_curves(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> list[Path]:
+    """One figure of learning curves per budget (runs of 300k steps would squeeze those of 100k)."""
+    by_budget: dict[int, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
+    for algorithm, runs in by_algorithm.items():
+        for run in runs:
+            if run["curve"]:
+                by_budget[run["budget"]][algorithm].append(run)
+    paths = []
+    for budget in sorted(by_budget):
+        with_curves = by_budget[budget]
+        colour = colours(list(with_curves))
+        fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
+        for algorithm in [a for a in ORDER if a in with_curves]:
+            for k, run in enumerate(sorted(with_curves[algorithm], key=lambda r: r["seed"])):
+                steps = [p["step"] for p in run["curve"]]
+                for ax, name in zip(axes, ("hypervolume", "expected_utility", "fidelity"), strict=True):
+                    if any(p.get(name) is None for p in run["curve"]):
+                        continue  # curves written before fidelity was recorded, or without commands
+                    ax.plot(
+                        steps,
+                        [p[name] for p in run["curve"]],
+                        color=colour[algorithm],
+                        alpha=0.8,
+                        label=LABELS.get(algorithm, algorithm) if k == 0 else None,
+                    )
+        for ax, name in zip(axes, ("hypervolume", "expected utility", "commands delivered"), strict=True):
+            ax.set_xlabel("environment steps")
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 3), fontsize=8, frameon=False)
+        fig.suptitle(f"{ENV_LABELS.get(env, env)}, {budget:,} steps: evaluation during training (one line per seed)")
+        fig.tight_layout(rect=(0, 0.06 * ((len(labels) + 2) // 3 + 1), 1, 1))
+        path = out / f"{env}-curves{budget_suffix(budget, min(by_budget))}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
 
 
 def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.5, 4))
+    colour = colours(list(by_algorithm))
     for algorithm in [a for a in ORDER if a in by_algorithm]:
         run = min(by_algorithm[algorithm], key=lambda r: r["seed"])
         points = np.array([p["achieved_return"] for p in run["points"]])
@@ -154,7 +177,7 @@ def plot_fronts(env: str, by_algorithm: dict[str, list[dict[str, Any]]], out: Pa
             s=22,
             alpha=0.8,
             label=f"{LABELS[algorithm]} (seed {run['seed']})",
-            color=f"C{ORDER.index(algorithm)}",
+            color=colour[algorithm],
         )
     ax.set_xlabel("objective 1")
     ax.set_ylabel("objective 2")
@@ -176,8 +199,8 @@ def main() -> None:
         lines.append("")
         curves = plot_curves(env, results[env], args.out)
         fronts = plot_fronts(env, results[env], args.out)
-        if curves:
-            lines.append(f"![learning curves]({curves.relative_to(args.out.parent)})")
+        for curve in curves:
+            lines.append(f"![learning curves]({curve.relative_to(args.out.parent)})")
         lines.append(f"![fronts]({fronts.relative_to(args.out.parent)})")
         lines.append("")
     (args.out / "generated.md").write_text("\n".join(lines) + "\n")

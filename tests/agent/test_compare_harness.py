@@ -69,7 +69,7 @@ def test_compare_writes_result_files_and_skips_them_next_time(
 
 
 def test_a_pcn_variant_is_trained_with_its_fields_and_filed_under_its_name(tmp_path: Path) -> None:
-    pairs = ['action_head="bins"', "quantize_actions=true", "action_bins=11"]
+    pairs = ['action_head="bins"', "quantize_actions=true", "action_bins=11", "eval_every=200"]
     args = argparse.Namespace(
         algorithms=["pcn"],
         envs=["ccdst-v0"],
@@ -84,6 +84,8 @@ def test_a_pcn_variant_is_trained_with_its_fields_and_filed_under_its_name(tmp_p
     result = json.loads((tmp_path / "ccdst-v0" / "pcn-q-seed1.json").read_text())
     assert result["algorithm"] == "pcn-q" and result["hyperparameters"]["action_head"] == "bins"
     assert result["hyperparameters"]["quantize_actions"] is True and result["hyperparameters"]["action_bins"] == 11
+    # a variant's own evaluation cadence replaces the curve's default (a tenth of the budget)
+    assert result["hyperparameters"]["eval_every"] == 200 and len(result["curve"]) >= 3
     assert "--pcn-set 'action_head=\"bins\"'" in result["command"] and result["command"].endswith("--name pcn-q")
     # the evaluation asked commands, so the file carries fidelity next to hypervolume, and so does the curve
     assert 0.0 <= result["metrics"]["fidelity"] <= 1.0 and "fidelity" in result["curve"][-1]
@@ -110,3 +112,23 @@ def test_morl_pcn_keeping_its_best_returns_its_best_evaluation() -> None:
     # the evaluations' rollouts were charged: the last one ends where the run's step count does
     assert result.curve[-1]["step"] == result.steps > 1_500
     assert result.hyperparameters["keep_best"] is True
+
+
+def test_morl_pcn_as_shipped_records_a_curve_without_changing_its_training() -> None:
+    from agent.compare import run_morl_pcn
+
+    torch.set_num_threads(1)
+    plain = run_morl_pcn("ccdst-v0", 0, 1_500, curve_points=0)
+    traced = run_morl_pcn("ccdst-v0", 0, 1_500)
+    assert plain.curve == []
+    # the curve's rollouts are greedy and uncharged: the same steps, the same network, the same front
+    # (which needs its warm-up's action draws seeded: unseeded, two runs of a seed differ)
+    assert traced.steps == plain.steps and traced.points == plain.points
+    steps = [c["step"] for c in traced.curve]
+    assert len(steps) >= 6 and steps == sorted(steps) and steps[-1] == traced.steps
+    assert all(c["step"] < traced.steps for c in traced.curve[:-1])
+    # the last point is the returned front, scored as the result is
+    last = compare._score(traced.points, "ccdst-v0")
+    assert traced.curve[-1]["hypervolume"] == pytest.approx(last["hypervolume"])
+    assert traced.curve[-1]["fidelity"] == pytest.approx(last["fidelity"])
+    assert traced.hyperparameters["keep_best"] is False

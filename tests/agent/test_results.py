@@ -84,3 +84,45 @@ def test_a_bad_file_is_named_with_its_field(tmp_path: Path, text: str, message: 
 def test_the_baselines_endpoint_does_not_load_the_comparison_harness() -> None:
     code = "import sys, server.routers.baselines\nassert 'agent.compare' not in sys.modules, 'agent.compare imported'\n"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_the_report_draws_one_curve_figure_per_budget_in_distinct_colours(tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report", Path(__file__).resolve().parents[2] / "bench" / "report.py")
+    assert spec is not None and spec.loader is not None
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    env = "mo-lunar-lander-continuous-deterministic-v0"
+    for algorithm, budget, seed in [("pcn", 100_000, 0), ("capql", 100_000, 0), ("pcn-300k", 300_000, 0)]:
+        point = {"achieved_return": [-100.0, 50.0, -3.0, -1.0], "length": 80}
+        curve = [{"step": float(s), "hypervolume": 1e7 + s, "expected_utility": 5.0} for s in (budget // 2, budget)]
+        result = ResultFile(
+            algorithm=algorithm,
+            env=env,
+            seed=seed,
+            budget=budget,
+            steps=budget,
+            train_seconds=1.0,
+            steps_per_second=float(budget),
+            metrics={"hypervolume": 1e7, "expected_utility": 5.0},
+            points=[point],
+            curve=curve,
+        )
+        write_result(result_path(tmp_path / "data", algorithm, env, seed), result)
+    out = tmp_path / "out"
+    out.mkdir()
+    subprocess.run(
+        [sys.executable, spec.origin, "--data", str(tmp_path / "data"), "--out", str(out)],
+        check=True,
+        timeout=120,
+        capture_output=True,
+    )
+    # the 100k runs keep the plain name; the 300k run gets its own figure rather than squeezing them
+    assert sorted(p.name for p in out.glob("*-curves*.png")) == [f"{env}-curves-300k.png", f"{env}-curves.png"]
+    generated = (out / "generated.md").read_text()
+    assert f"out/{env}-curves.png" in generated and f"out/{env}-curves-300k.png" in generated
+    assert "pcn-explorer PCN, 300k steps" in generated
+    # more algorithms than tab10 has colours still get one colour each
+    many = list(ALGORITHM_LABELS)
+    assert len(many) > 10 and len(set(report.colours(many).values())) == len(many)
