@@ -140,18 +140,21 @@ def roll_out_grid(
     cells: Sequence[int] | None = None,
 ) -> Iterator[MapCell]:
     """Roll every cell (or `cells`) out once from `seed`, in lock-step, one environment each;
-    yield each cell as its episode ends. Setting `stop` ends the rollouts at the next step."""
+    yield each cell as its episode ends. Setting `stop` ends the rollouts at the next step, or
+    while the environments are still being made and reset."""
     indices = list(range(grid.cells)) if cells is None else list(cells)
     commands = [
         validate_command(grid.desired_returns[k], int(grid.desired_horizons[k]), policy.reward_dim) for k in indices
     ]
-    envs = [make_env() for _ in indices]
+    envs: list[gym.Env] = []
     try:
-        steps = rollout_batch(policy, envs, commands, [seed] * len(indices), max_steps)
+        for _ in indices:
+            if stop is not None and stop.is_set():
+                return
+            envs.append(make_env())
+        steps = rollout_batch(policy, envs, commands, [seed] * len(indices), max_steps, stop)
         try:
             for records in steps:
-                if stop is not None and stop.is_set():
-                    return
                 for position, record in records:
                     if record.done:
                         yield _cell(grid, indices[position], record.accrued_return, record.t + 1)

@@ -10,6 +10,7 @@ the policy through `act_rows`).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 
@@ -166,22 +167,28 @@ def rollout_batch(
     commands: Sequence[Command],
     seeds: Sequence[int | None],
     max_steps: int | None = None,
+    stop: threading.Event | None = None,
 ) -> Generator[list[tuple[int, StepRecord]], None, None]:
     """Roll out `commands[i]` on `envs[i]` from `seeds[i]`, all in lock-step: one policy call per
     step for the episodes still running. Yields, per lock-step, `(i, record)` for each episode that
     took a step (finished ones drop out); episode i's records are exactly what
     `rollout_command(policy, envs[i], commands[i], seeds[i], max_steps=max_steps)` yields. Closing
-    the generator ends every episode; the caller closes the environments."""
+    the generator ends every episode; the caller closes the environments. Setting `stop` (from
+    another thread) ends them before the next reset or lock-step: resetting hundreds of environments
+    takes seconds, so a caller that stops does not wait for them all to start."""
     if not len(envs) == len(commands) == len(seeds):
         raise ValueError(f"{len(envs)} environments, {len(commands)} commands and {len(seeds)} seeds")
     for command in commands:
         if command.desired_return.shape != (policy.reward_dim,):
             raise ValueError(f"desired_return needs {policy.reward_dim} values, got {command.desired_return.size}")
-    running = {
-        i: _Episode(policy, env, command, seed, max_steps)
-        for i, (env, command, seed) in enumerate(zip(envs, commands, seeds, strict=True))
-    }
+    running = {}
+    for i, (env, command, seed) in enumerate(zip(envs, commands, seeds, strict=True)):
+        if stop is not None and stop.is_set():
+            return
+        running[i] = _Episode(policy, env, command, seed, max_steps)
     while running:
+        if stop is not None and stop.is_set():
+            return
         episodes = list(running.items())
         actions = act_rows(
             policy,

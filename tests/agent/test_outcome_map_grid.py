@@ -110,3 +110,45 @@ def test_only_the_cells_asked_for_and_a_stop_ends_them(ccdst_checkpoint: Path) -
     stop = threading.Event()
     stop.set()
     assert list(roll_out_grid(checkpoint.policy, checkpoint.make_env, grid, 0, stop=stop)) == []
+
+
+def test_a_stop_while_the_environments_start_ends_the_map_before_the_rest_start(ccdst_checkpoint: Path) -> None:
+    """Making and resetting hundreds of environments takes seconds (900 lander cells: about 2.5 s
+    on a loaded machine), so a client that leaves at once must not wait for them all to start."""
+    import gymnasium as gym
+
+    checkpoint = load_checkpoint(ccdst_checkpoint)
+    desired, _, horizons = front_arrays(checkpoint)
+    grid = build_grid(desired, horizons, 0, 1, (-6.0, -1.0), (0.0, 6.0), 3, 3, desired[0], horizon=6)
+
+    def run(stop_when_made: int | None, stop_at_reset: int | None) -> tuple[int, dict[str, int]]:
+        counts = {"made": 0, "reset": 0, "step": 0}
+        stop = threading.Event()
+
+        class Counting(gym.Wrapper):
+            def reset(self, **kwargs: Any) -> Any:
+                counts["reset"] += 1
+                if counts["reset"] == stop_at_reset:
+                    stop.set()  # as the server's event loop would, from its own thread
+                return super().reset(**kwargs)
+
+            def step(self, action: Any) -> Any:
+                counts["step"] += 1
+                return super().step(action)
+
+        def make() -> gym.Env:
+            counts["made"] += 1
+            if counts["made"] == stop_when_made:
+                stop.set()
+            return Counting(checkpoint.make_env())
+
+        cells = list(roll_out_grid(checkpoint.policy, make, grid, 0, stop=stop))
+        return len(cells), counts
+
+    # stopped during the resets: no further reset, no step
+    assert run(None, 4) == (0, {"made": 9, "reset": 4, "step": 0})
+    # stopped while the environments are made: none is reset
+    assert run(3, None) == (0, {"made": 3, "reset": 0, "step": 0})
+    # not stopped, the same grid runs every cell
+    finished, counts = run(None, None)
+    assert finished == 9 and counts["reset"] == 9 and counts["step"] >= 9
