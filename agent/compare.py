@@ -262,15 +262,16 @@ def run_morl_pcn(
         began = time.perf_counter()
         commands = _morl_pcn_commands(morl, preset.eval_max_points)
         points = evaluate_pcn(policy, eval_env, commands)
-        if keep_best:
-            morl.global_step += int(sum(p["length"] for p in points))
+        if not keep_best:
+            curve.append(_curve_entry(morl.global_step, points, env_id))
+            uncounted += time.perf_counter() - began
+            return
+        morl.global_step += int(sum(p["length"] for p in points))
         entry = _curve_entry(morl.global_step, points, env_id)
         curve.append(entry)
-        if keep_best and (best is None or entry["hypervolume"] >= best[0]):
+        if best is None or entry["hypervolume"] >= best[0]:
             weights = {k: v.detach().clone() for k, v in morl.model.state_dict().items()}
             best = (entry["hypervolume"], weights, commands)
-        if not keep_best:
-            uncounted += time.perf_counter() - began
 
     if curve_points > 0:
         # called once per iteration, after its model updates and before it collects
