@@ -20,6 +20,7 @@ import io
 import logging
 import math
 import os
+import random
 import shlex
 import sys
 import tempfile
@@ -139,6 +140,15 @@ def _seeded(env: Any, seed: int) -> Any:
     return env
 
 
+def _seed_globals(seed: int) -> None:
+    """Seed the process-wide generators morl-baselines' agents draw from besides their own `seed`:
+    CAPQL's replay buffer samples its batches with Python's `random.sample`, its PCN adds its
+    continuous noise from numpy's global generator, and the networks start from torch's."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
 def _curve_entry(step: int, points: list[dict[str, Any]], env_id: str) -> dict[str, float]:
     metrics = _score(points, env_id)
     entry = {"step": float(step)}
@@ -238,8 +248,7 @@ def run_morl_pcn(
         "max_return": preset.max_return,
     }
     env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
-    np.random.seed(seed)  # its continuous noise comes from numpy's global generator
-    torch.manual_seed(seed)
+    _seed_globals(seed)
     morl = PCN(
         env,
         scaling_factor=np.array(hyper["scaling_factor"]),
@@ -338,7 +347,7 @@ def run_capql(env_id: str, seed: int, steps: int) -> Result:
     from agent.metrics import equally_spaced_weights
 
     env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
-    torch.manual_seed(seed)
+    _seed_globals(seed)
     capql = CAPQL(env, log=False, seed=seed, device="cpu", **CAPQL_HYPER)
     low, high = _bounds(eval_env)
     weights = equally_spaced_weights(capql.reward_dim, NUM_EVAL_WEIGHTS)
@@ -391,7 +400,7 @@ def run_pgmorl(env_id: str, seed: int, steps: int) -> Result:
     if reward_dim != 2:
         raise ValueError(f"morl-baselines' PGMORL supports two objectives; {env_id} has {reward_dim}")
     hyper = pgmorl_hyper(steps)
-    torch.manual_seed(seed)
+    _seed_globals(seed)
     origin = np.asarray(envs.REF_POINTS[env_id], dtype=np.float64)
     with _contained():
         pgmorl = PGMORL(env_id=env_id, origin=origin, log=False, seed=seed, device="cpu", **hyper)

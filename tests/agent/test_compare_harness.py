@@ -132,3 +132,16 @@ def test_morl_pcn_as_shipped_records_a_curve_without_changing_its_training() -> 
     assert traced.curve[-1]["hypervolume"] == pytest.approx(last["hypervolume"])
     assert traced.curve[-1]["fidelity"] == pytest.approx(last["fidelity"])
     assert traced.hyperparameters["keep_best"] is False
+
+
+def test_capql_runs_of_a_seed_repeat() -> None:
+    from agent.compare import run_capql
+
+    torch.set_num_threads(1)
+    # 1,000 warm-up steps (action-space draws), then 200 updates on batches its replay buffer draws
+    # with Python's global `random.sample`: unseeded, the two runs' fronts differ from the first update
+    first = run_capql("ccdst-v0", 0, 1_200)
+    second = run_capql("ccdst-v0", 0, 1_200)
+    assert first.steps == second.steps == 1_200
+    assert first.points == second.points
+    assert first.curve == second.curve and len(first.curve) == 10
