@@ -140,6 +140,16 @@ def _seeded(env: Any, seed: int) -> Any:
     return env
 
 
+def _seeded_envs(env_id: str, seed: int) -> tuple[Any, Any]:
+    """A morl-baselines agent's training environment (seeded) and evaluation environment, with the
+    process-wide generators it draws from seeded too."""
+    import mo_gymnasium as mo_gym
+
+    env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
+    _seed_globals(seed)
+    return env, eval_env
+
+
 def _seed_globals(seed: int) -> None:
     """Seed the process-wide generators morl-baselines' agents draw from besides their own `seed`:
     CAPQL's replay buffer samples its batches with Python's `random.sample`, its PCN adds its
@@ -231,7 +241,6 @@ def run_morl_pcn(
     not. With `keep_best`, the same device as this PCN's `keep_best`: the rollouts are charged to its
     step count, and the best evaluation by hypervolume (the later one on ties, the end's included) is
     the network and commands that are returned."""
-    import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
     preset = preset_config(env_id)  # the same scaling, max return and sizes as this PCN's preset
@@ -247,8 +256,7 @@ def run_morl_pcn(
         "scaling_factor": preset.scaling_factor,
         "max_return": preset.max_return,
     }
-    env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
-    _seed_globals(seed)
+    env, eval_env = _seeded_envs(env_id, seed)
     morl = PCN(
         env,
         scaling_factor=np.array(hyper["scaling_factor"]),
@@ -341,13 +349,11 @@ def _capql_actor(capql: Any, weight: np.ndarray) -> Callable[[np.ndarray], np.nd
 
 
 def run_capql(env_id: str, seed: int, steps: int) -> Result:
-    import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.capql.capql import CAPQL
 
     from agent.metrics import equally_spaced_weights
 
-    env, eval_env = _seeded(mo_gym.make(env_id), seed), mo_gym.make(env_id)
-    _seed_globals(seed)
+    env, eval_env = _seeded_envs(env_id, seed)
     capql = CAPQL(env, log=False, seed=seed, device="cpu", **CAPQL_HYPER)
     low, high = _bounds(eval_env)
     weights = equally_spaced_weights(capql.reward_dim, NUM_EVAL_WEIGHTS)
