@@ -10,6 +10,10 @@ policy and Q networks, and the chunk's hypervolume and expected utility. Two che
 the same lines steer CAPQL along the same course; the first line that differs says where a change
 starts to matter. Nothing is drawn for the trace itself, so the run is the one `pcn compare` makes.
 
+`--seeding` seeds less, to compare how CAPQL fares by what is seeded: `torch` seeds torch alone (how
+the harness seeded CAPQL until commit e413743), `torch+space` and `torch+reset` add the training
+environment's action space or its reset. Those runs draw the rest unseeded, so they do not repeat.
+
     git worktree add /tmp/old 5595268
     .venv/bin/python bench/capql_trace.py --repo /tmp/old --steps 20000 > old.txt
     .venv/bin/python bench/capql_trace.py --steps 20000 > new.txt && diff old.txt new.txt
@@ -25,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent.parent
+SEEDINGS = ("all", "torch", "torch+space", "torch+reset")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (pcn compare uses one)")
+    parser.add_argument("--seeding", choices=SEEDINGS, default="all", help="what is seeded (default: all)")
     args = parser.parse_args(argv)
 
     sys.path.insert(0, str(args.repo.resolve()))
@@ -48,15 +54,23 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"agent was imported from {compare.__file__}, not from {args.repo}")
     torch.set_num_threads(args.threads)
     out = sys.__stdout__  # run_capql silences stdout while CAPQL trains
-    print(f"checkout {args.repo.resolve()}  env {args.env}  seed {args.seed}  steps {args.steps}", file=out)
+    print(
+        f"checkout {args.repo.resolve()}  env {args.env}  seed {args.seed}  steps {args.steps}  seeding {args.seeding}",
+        file=out,
+    )
+    seed_reset = args.seeding in ("all", "torch+reset")
+    seed_space = args.seeding in ("all", "torch+space")
+    seed_globals = args.seeding == "all"
 
     make, made = mo_gym.make, []
 
     def seeded_make(env_id: str, *rest: Any, **kwargs: Any) -> Any:
         env = make(env_id, *rest, **kwargs)
         if not made:  # run_capql makes its training environment first
-            env.reset(seed=args.seed)
-            env.action_space.seed(args.seed)
+            if seed_reset:
+                env.reset(seed=args.seed)
+            if seed_space:
+                env.action_space.seed(args.seed)
         made.append(env_id)
         return env
 
@@ -71,15 +85,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"step {self.global_step:>7}  parameters {digest.hexdigest()[:16]}", file=out, flush=True)
         return result
 
-    mo_gym.make = seeded_make
-    CAPQL.train = traced_train
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    def seed_generators(seed: int) -> None:
+        if seed_globals:
+            random.seed(seed)
+            np.random.seed(seed)
+        torch.manual_seed(seed)
+
+    patched: dict[str, Any] = {"make": (mo_gym, make, seeded_make), "train": (CAPQL, train, traced_train)}
+    if hasattr(compare, "_seeded"):  # today's harness seeds by itself: here it seeds only what is asked
+        patched["_seeded"] = (compare, compare._seeded, lambda env, seed: env)
+        patched["_seed_globals"] = (compare, compare._seed_globals, seed_generators)
+    for name, (owner, _, new) in patched.items():
+        setattr(owner, name, new)
+    seed_generators(args.seed)
     try:
         result = compare.run_capql(args.env, args.seed, args.steps)
     finally:
-        mo_gym.make, CAPQL.train = make, train
+        for name, (owner, old, _) in patched.items():
+            setattr(owner, name, old)
     for entry in result.curve:
         print(
             f"curve step {int(entry['step']):>7}  hypervolume {entry['hypervolume']:.6e}  "
