@@ -163,6 +163,8 @@ def _curve_entry(step: int, points: list[dict[str, Any]], env_id: str) -> dict[s
     metrics = _score(points, env_id)
     entry = {"step": float(step)}
     entry.update({k: metrics[k] for k in CURVE_METRICS if k in metrics})
+    # a run of morl-baselines' agents can take hours and writes its file only at the end
+    logger.info("%s, %d steps: %s", env_id, step, ", ".join(f"{k} {v:.4g}" for k, v in entry.items() if k != "step"))
     return entry
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -134,14 +135,20 @@ def test_morl_pcn_as_shipped_records_a_curve_without_changing_its_training() -> 
     assert traced.hyperparameters["keep_best"] is False
 
 
-def test_capql_runs_of_a_seed_repeat() -> None:
+def test_capql_runs_of_a_seed_repeat(caplog: pytest.LogCaptureFixture) -> None:
     from agent.compare import run_capql
 
     torch.set_num_threads(1)
     # 1,000 warm-up steps (action-space draws), then 200 updates on batches its replay buffer draws
     # with Python's global `random.sample`: unseeded, the two runs' fronts differ from the first update
-    first = run_capql("ccdst-v0", 0, 1_200)
+    with caplog.at_level(logging.INFO, logger="agent.compare"):
+        first = run_capql("ccdst-v0", 0, 1_200)
     second = run_capql("ccdst-v0", 0, 1_200)
     assert first.steps == second.steps == 1_200
     assert first.points == second.points
     assert first.curve == second.curve and len(first.curve) == 10
+    # each curve point is logged as it is measured (a long run writes its file only at the end)
+    logged = [r.getMessage() for r in caplog.records if r.name == "agent.compare"]
+    assert len(logged) == 10
+    assert logged[-1].startswith("ccdst-v0, 1200 steps: hypervolume ")
+    assert f"hypervolume {first.curve[-1]['hypervolume']:.4g}," in logged[-1]
