@@ -208,6 +208,18 @@ def run_pcn(env_id: str, seed: int, steps: int, samples: int = 0, overrides: dic
     # evaluated as often as the other algorithms' curves unless a variant sets its own cadence
     fields = {"eval_every": max(steps // CURVE_POINTS, 1), **(overrides or {})}
     config = preset_config(env_id, total_timesteps=steps, seed=seed, **fields)
+    preset_every = preset_config(env_id).eval_every
+    if config.keep_best and config.eval_every != preset_every:
+        # keep_best returns the best of the evaluations it sees, so the cadence is part of training
+        logger.warning(
+            "%s, seed %d: evaluating every %d steps, the preset's pcn train every %d; with keep_best the "
+            "kept network may differ from pcn train's on the same seed (--pcn-set eval_every=%d matches it)",
+            env_id,
+            seed,
+            config.eval_every,
+            preset_every,
+            preset_every,
+        )
     curve: list[dict[str, float]] = []
 
     class CurveCallback(Callback):

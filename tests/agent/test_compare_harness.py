@@ -152,3 +152,22 @@ def test_capql_runs_of_a_seed_repeat(caplog: pytest.LogCaptureFixture) -> None:
     assert len(logged) == 10
     assert logged[-1].startswith("ccdst-v0, 1200 steps: hypervolume ")
     assert f"hypervolume {first.curve[-1]['hypervolume']:.4g}," in logged[-1]
+
+
+def test_a_pcn_run_off_its_presets_cadence_says_so(caplog: pytest.LogCaptureFixture) -> None:
+    """keep_best keeps the best evaluation it sees, so a compare run evaluated at the curve's cadence
+    (a tenth of the budget) is not `pcn train`'s run of the same seed; the harness says so and how to match."""
+    preset_every = preset_config("ccdst-v0").eval_every
+    assert preset_config("ccdst-v0").keep_best and preset_every == 5000
+    with caplog.at_level(logging.WARNING, logger="agent.compare"):
+        compare.run_pcn("ccdst-v0", seed=0, steps=400)
+    warned = [r.getMessage() for r in caplog.records if r.name == "agent.compare" and r.levelno == logging.WARNING]
+    assert warned == [
+        "ccdst-v0, seed 0: evaluating every 40 steps, the preset's pcn train every 5000; with keep_best the kept "
+        "network may differ from pcn train's on the same seed (--pcn-set eval_every=5000 matches it)"
+    ]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="agent.compare"):
+        compare.run_pcn("ccdst-v0", seed=0, steps=400, overrides={"eval_every": preset_every})
+        compare.run_pcn("ccdst-v0", seed=0, steps=400, overrides={"eval_every": 100, "keep_best": False})
+    assert not [r for r in caplog.records if r.name == "agent.compare" and r.levelno == logging.WARNING]
