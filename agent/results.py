@@ -40,6 +40,7 @@ ALGORITHM_LABELS = {
     # the lander at the landing target's budget (`pcn compare --steps 300000`, filed under these names)
     "pcn-300k": "pcn-explorer PCN, 300k steps",
     "capql-300k": "CAPQL, 300k steps",
+    "morl-pcn-300k": "morl-baselines PCN, 300k steps",
     # CAPQL again once every generator it draws from is seeded (2026-12-22): a run that repeats
     "capql-seeded": "CAPQL, every generator seeded (2026-12-22)",
     # variants of this PCN's preset (`pcn compare --pcn-set ... --name NAME`)

@@ -114,8 +114,10 @@ def save(fig: Any, path: Path) -> Path:
 
 
 def colours(algorithms: list[str]) -> dict[str, Any]:
-    """One distinct colour per algorithm of a figure, in ORDER (tab10, then tab20's lighter shades)."""
+    """One distinct colour per algorithm of a figure, in ORDER (tab10, then tab20's lighter shades,
+    then tab20b's and tab20c's: 60 in all)."""
     palette = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("tab20")(2 * i + 1) for i in range(10)]
+    palette += [plt.get_cmap(name)(i) for name in ("tab20b", "tab20c") for i in range(20)]
     present = [a for a in ORDER if a in algorithms]
     return {a: palette[i % len(palette)] for i, a in enumerate(present)}
 
