@@ -68,6 +68,8 @@ def run(
         "expected_utility": result.metrics["expected_utility"],
         "hypervolume": result.metrics["hypervolume"],
         "fidelity": result.metrics["fidelity"],
+        # settling (the preset's settle_rounds) keeps the evaluated commands' own share apart
+        "buffer_fidelity": result.metrics.get("buffer_fidelity", result.metrics["fidelity"]),
         "seconds": time.perf_counter() - start,
     }
     trainer.close()
@@ -89,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     overrides = parse_pcn_overrides(args.set)
     print(
         "seed  episodes  landed while training  in the buffer  among the commands  greedy landings  "
-        "evaluations landing  hypervolume  EU  fidelity  seconds"
+        "evaluations landing  hypervolume  EU  fidelity (buffer's)  seconds"
     )
     for seed in (int(s) for s in args.seeds.split(",")):
         r = run(seed, args.steps, args.exploration_cutoff, args.eval_every, overrides)
@@ -97,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f}  {r['buffer']:>13.0f}  "
             f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  "
             f"{r['evaluations_landing']:>10.0f} of {r['evaluations']:<6.0f}  {r['hypervolume']:.4g}  "
-            f"{r['expected_utility']:.1f}  {r['fidelity']:.2f}  {r['seconds']:.0f}",
+            f"{r['expected_utility']:.1f}  {r['fidelity']:.2f} ({r['buffer_fidelity']:.2f})  {r['seconds']:.0f}",
             flush=True,
         )
     return 0
