@@ -143,6 +143,10 @@ class PCNConfig:
     policy delivers, and fitting it fits the policy's own behaviour (0: every episode is noisy)."""
     noise_beta: float = 1.0
     """Spectral exponent of coloured noise (1 pink, 2 red, 0 white); used by the pink strategy."""
+    noise_hold: int = 1
+    """Steps of an episode for which the mix strategy holds its uniform draw (1: a fresh draw every
+    step, the thesis's). Held draws push one way for a while instead of jittering around the
+    policy's action."""
     random_episodes_noise: WarmupNoise = "uniform"
     """Actions of the warm-up episodes: uniform (independent uniform actions) or pink (coloured noise
     across the whole action range), which explores much further in sparse tasks."""
@@ -210,6 +214,10 @@ class PCNConfig:
             raise ValueError("num_model_updates, total_timesteps and exploration_cutoff must be >= 0")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("gamma must be in [0, 1]")
+        if self.noise_hold < 1:
+            raise ValueError(f"noise_hold must be >= 1, got {self.noise_hold}")
+        if self.noise_hold > 1 and self.noise_strategy != "mix":
+            raise ValueError(f"noise_hold applies to the mix strategy only, not {self.noise_strategy!r}")
         if self.polish_updates < 0:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
         if self.settle_rounds < 0:

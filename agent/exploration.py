@@ -8,7 +8,8 @@ decays linearly (appendix A.1): ``max(start * (1 - step / cutoff), floor)``. All
 
 Strategies (appendix A.2 and one addition):
 
-- ``mix``: convex mix with a uniform action, ``(1 - r) * a + r * u``, u uniform in the bounds;
+- ``mix``: convex mix with a uniform action, ``(1 - r) * a + r * u``, u uniform in the bounds
+  (drawn afresh every step, or with ``hold`` > 1 held for that many steps of an episode);
 - ``uniform``: additive uniform, ``a + r * h * U(-1, 1)``;
 - ``gaussian``: additive Gaussian, ``a + r * h * N(0, 1)``;
 - ``epsilon``: each dimension replaced by a uniform value with probability r;
@@ -63,6 +64,7 @@ class Exploration:
         episode_length: int,
         beta: float = 1.0,
         coloured_warmup: bool = False,
+        hold: int = 1,
     ) -> None:
         self.strategy = strategy
         self.low = np.asarray(low, dtype=np.float32)
@@ -76,9 +78,13 @@ class Exploration:
         self.uses_coloured = strategy == "pink" or coloured_warmup
         self.dims = self.low.shape[0]
         self._coloured: list[np.ndarray] = [np.zeros((0, self.dims), np.float32)] * num_envs
+        self.hold = max(int(hold), 1)
+        self._held: dict[int, tuple[np.ndarray, int]] = {}  # env index -> (uniform draw, step drawn)
 
     def start_episode(self, env_index: int) -> None:
-        """A new episode in environment `env_index`: draw its coloured sequence where one is used."""
+        """A new episode in environment `env_index`: draw its coloured sequence where one is used, and
+        forget its held uniform draw."""
+        self._held.pop(env_index, None)
         if self.uses_coloured:
             self._coloured[env_index] = coloured_noise(self.beta, self.episode_length, self.dims, self.rng)
 
@@ -91,6 +97,18 @@ class Exploration:
     def uniform_actions(self, count: int) -> np.ndarray:
         return (self.center + self.half_range * self.rng.uniform(-1.0, 1.0, (count, self.dims))).astype(np.float32)
 
+    def held_uniform_actions(self, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:
+        """One uniform action per row, each environment's drawn afresh every `hold` steps of its episode
+        (and at its first step) and repeated in between."""
+        rows = []
+        for i, t in zip(env_indices, timesteps, strict=True):
+            env, step = int(i), int(t)
+            held = self._held.get(env)
+            if held is None or step < held[1] or step - held[1] >= self.hold:
+                held = self._held[env] = (self.uniform_actions(1)[0], step)
+            rows.append(held[0])
+        return np.stack(rows) if rows else np.zeros((0, self.dims), np.float32)
+
     def perturb(
         self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray, clip: bool = True
     ) -> np.ndarray:
@@ -101,7 +119,8 @@ class Exploration:
         if self.strategy == "none" or ratio <= 0.0:
             noisy = actions
         elif self.strategy == "mix":
-            noisy = (1.0 - ratio) * actions + ratio * self.uniform_actions(n)
+            uniform = self.uniform_actions(n) if self.hold == 1 else self.held_uniform_actions(env_indices, timesteps)
+            noisy = (1.0 - ratio) * actions + ratio * uniform
         elif self.strategy == "uniform":
             noisy = actions + ratio * self.half_range * self.rng.uniform(-1.0, 1.0, actions.shape)
         elif self.strategy == "gaussian":

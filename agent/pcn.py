@@ -208,6 +208,7 @@ class PCNTrainer:
                 episode_length,
                 config.noise_beta,
                 coloured_warmup=config.random_episodes_noise == "pink",
+                hold=config.noise_hold,
             )
         else:
             self.exploration = None

@@ -90,3 +90,46 @@ def test_same_seed_same_noise() -> None:
             exploration.start_episode(i)
     idx, t = np.arange(3), np.zeros(3, int)
     np.testing.assert_array_equal(a.perturb(greedy, 0.5, idx, t), b.perturb(greedy, 0.5, idx, t))
+
+
+def test_mix_holds_its_uniform_draw_for_hold_steps_per_environment() -> None:
+    exploration = Exploration("mix", LOW, HIGH, np.random.default_rng(0), num_envs=2, episode_length=200, hold=3)
+    greedy = np.zeros((2, 2), np.float32)
+    envs = np.arange(2)
+    for i in range(2):
+        exploration.start_episode(i)
+    # ratio 1: the action is the uniform draw itself
+    draws = [exploration.perturb(greedy, 1.0, envs, np.full(2, t)) for t in range(7)]
+    for t in (1, 2):
+        np.testing.assert_array_equal(draws[t], draws[0])  # held for steps 0-2
+    np.testing.assert_array_equal(draws[4], draws[3])
+    np.testing.assert_array_equal(draws[5], draws[3])
+    assert np.all(draws[3] != draws[0]) and np.all(draws[6] != draws[3])  # redrawn at 3 and 6
+    assert np.all(draws[0][0] != draws[0][1])  # each environment has its own draw
+    # with ratio r the held draw enters as (1 - r) a + r u
+    mixed = exploration.perturb(np.full((2, 2), 0.5, np.float32), 0.25, envs, np.full(2, 7))
+    np.testing.assert_allclose(mixed, 0.75 * 0.5 + 0.25 * draws[6], rtol=1e-6)
+    # a new episode draws afresh at its first step
+    exploration.start_episode(0)
+    fresh = exploration.perturb(greedy, 1.0, envs[:1], np.zeros(1, int))
+    assert np.all(fresh[0] != draws[6][0])
+
+
+def test_hold_one_is_the_thesis_mix_draw_for_draw() -> None:
+    greedy = np.tile([[0.5, 1.0]], (3, 1)).astype(np.float32)
+    plain, held = make("mix", seed=4), Exploration("mix", LOW, HIGH, np.random.default_rng(4), 3, 200, hold=1)
+    for t in range(5):
+        np.testing.assert_array_equal(
+            plain.perturb(greedy, 0.6, np.arange(3), np.full(3, t)),
+            held.perturb(greedy, 0.6, np.arange(3), np.full(3, t)),
+        )
+
+
+def test_noise_hold_is_validated() -> None:
+    from agent.config import PCNConfig
+
+    with pytest.raises(ValueError, match="noise_hold must be >= 1"):
+        PCNConfig(noise_hold=0, noise_strategy="mix").validate()
+    with pytest.raises(ValueError, match="mix strategy only"):
+        PCNConfig(noise_hold=4, noise_strategy="gaussian").validate()
+    PCNConfig(noise_hold=4, noise_strategy="mix").validate()
