@@ -79,12 +79,14 @@ class Exploration:
         self.dims = self.low.shape[0]
         self._coloured: list[np.ndarray] = [np.zeros((0, self.dims), np.float32)] * num_envs
         self.hold = max(int(hold), 1)
-        self._held: dict[int, tuple[np.ndarray, int]] = {}  # env index -> (uniform draw, step drawn)
+        # the mix's held uniform draw per environment and the episode step it was drawn at (-1: none yet)
+        self._held = np.zeros((num_envs, self.dims), np.float32)
+        self._held_at = np.full(num_envs, -1, np.int64)
 
     def start_episode(self, env_index: int) -> None:
         """A new episode in environment `env_index`: draw its coloured sequence where one is used, and
         forget its held uniform draw."""
-        self._held.pop(env_index, None)
+        self._held_at[env_index] = -1
         if self.uses_coloured:
             self._coloured[env_index] = coloured_noise(self.beta, self.episode_length, self.dims, self.rng)
 
@@ -100,14 +102,15 @@ class Exploration:
     def held_uniform_actions(self, env_indices: np.ndarray, timesteps: np.ndarray) -> np.ndarray:
         """One uniform action per row, each environment's drawn afresh every `hold` steps of its episode
         (and at its first step) and repeated in between."""
-        rows = []
-        for i, t in zip(env_indices, timesteps, strict=True):
-            env, step = int(i), int(t)
-            held = self._held.get(env)
-            if held is None or step < held[1] or step - held[1] >= self.hold:
-                held = self._held[env] = (self.uniform_actions(1)[0], step)
-            rows.append(held[0])
-        return np.stack(rows) if rows else np.zeros((0, self.dims), np.float32)
+        env_indices = np.asarray(env_indices, dtype=np.int64)
+        timesteps = np.asarray(timesteps, dtype=np.int64)
+        drawn_at = self._held_at[env_indices]
+        redraw = (drawn_at < 0) | (timesteps < drawn_at) | (timesteps - drawn_at >= self.hold)
+        if redraw.any():
+            # one draw for all of them, row after row, as many single draws in row order would be
+            self._held[env_indices[redraw]] = self.uniform_actions(int(redraw.sum()))
+            self._held_at[env_indices[redraw]] = timesteps[redraw]
+        return self._held[env_indices]
 
     def perturb(
         self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray, clip: bool = True
