@@ -276,7 +276,8 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
     `settle` rounds, the front settled on what the policy delivers (the same seeds each time)."""
     import agent.envs as envs
     from agent.checkpoint import load_checkpoint
-    from agent.evaluation import Scorer, evaluate_commands, fidelity, point_dicts, settle_commands
+    from agent.evaluation import Scorer, evaluate_commands, fidelity, point_dicts, settle_commands, shortfalls
+    from agent.objectives import objective_names
 
     checkpoint = load_checkpoint(path)
     meta = checkpoint.meta
@@ -298,12 +299,30 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
         env.close()
     metrics = scorer.score(points)
     metrics.update({f"buffer_{name}": value for name, value in buffer_scores.items()})
+    each = shortfalls(
+        np.array([p.desired_return for p in points], dtype=np.float64).reshape(len(points), -1),
+        np.array([p.achieved_return for p in points], dtype=np.float64).reshape(len(points), -1),
+    )
     return {
         "checkpoint": str(path),
         "env": meta.env.id,
+        "objectives": objective_names(meta.env.id, len(meta.ref_point)),
         "points": point_dicts(points),
+        # per point, per objective: how far it fell below its command, as a share of the range
+        # fidelity measures it on (0 where met); a point is delivered where every one is <= 5%
+        "shortfalls": each.tolist(),
         "metrics": {k: (v if math.isfinite(v) else None) for k, v in metrics.items()},
     }
+
+
+def missed_by_objective(result: dict[str, Any]) -> dict[str, int]:
+    """How many of an evaluation's commands fall short (beyond fidelity's tolerance) on each
+    objective, in `evaluate_checkpoint`'s result; a command short on two objectives counts twice."""
+    from agent.evaluation import FIDELITY_TOLERANCE
+
+    each = np.array(result["shortfalls"], dtype=np.float64).reshape(-1, len(result["objectives"]))
+    counts = (each > FIDELITY_TOLERANCE).sum(axis=0)
+    return {name: int(n) for name, n in zip(result["objectives"], counts, strict=True)}
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -325,22 +344,28 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.write(json.dumps(result) + "\n")
         return 0
-    from agent.evaluation import FIDELITY_TOLERANCE, worst_shortfalls
+    from agent.evaluation import FIDELITY_TOLERANCE
 
-    points = result["points"]
+    points, names = result["points"], result["objectives"]
     lines = [f"{result['env']}: {len(points)} commands"]
-    shortfalls = np.zeros(0)
-    if points:
-        desired_returns = np.array([p["desired_return"] for p in points], dtype=np.float64)
-        shortfalls = worst_shortfalls(desired_returns, np.array([p["achieved_return"] for p in points]))
-    for p, worst in zip(points, shortfalls, strict=True):
+    missed = 0
+    for p, each in zip(points, result["shortfalls"], strict=True):
         desired = ", ".join(f"{x:.2f}" for x in p["desired_return"])
         achieved = ", ".join(f"{x:.2f}" for x in p["achieved_return"])
-        verdict = "delivered" if worst <= FIDELITY_TOLERANCE else f"short by {worst:.0%} of a range"
+        short = sorted(((v, name) for v, name in zip(each, names, strict=True) if v > FIDELITY_TOLERANCE), reverse=True)
+        if short:
+            missed += 1
+            on = ", ".join(f"{name} {v:.0%}" for v, name in short)
+            verdict = f"short by {short[0][0]:.0%} of a range ({on})"
+        else:
+            verdict = "delivered"
         lines.append(
             f"  desired ({desired}) in {p['desired_horizon']:.0f} steps -> achieved ({achieved}) "
             f"in {p['length']:.0f}: {verdict}"
         )
+    if missed:
+        counts = ", ".join(f"{name} {n}" for name, n in missed_by_objective(result).items() if n)
+        lines.append(f"  {missed} of {len(points)} commands missed; short on {counts}")
     lines += [f"{k:>22}: {v:.6g}" if v is not None else f"{k:>22}: n/a" for k, v in result["metrics"].items()]
     sys.stdout.write("\n".join(lines) + "\n")
     return 0

@@ -214,19 +214,28 @@ def command_shortfall(desired_return: np.ndarray, achieved_return: np.ndarray, v
     return np.maximum(desired - achieved, 0.0) / scale
 
 
-def worst_shortfalls(
+def shortfalls(
     desired_returns: np.ndarray, achieved_returns: np.ndarray, value_range: np.ndarray | None = None
 ) -> np.ndarray:
-    """Each command's largest normalised shortfall over its objectives (ranges from the commands
-    themselves unless `value_range` is given); a command is delivered where it is within tolerance."""
+    """Each command's normalised shortfall on each objective, shape (commands, objectives), on the
+    ranges of the commands themselves unless `value_range` is given."""
     desired = np.atleast_2d(np.asarray(desired_returns, dtype=np.float64))
     achieved = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
     if desired.shape != achieved.shape:
         raise ValueError(f"desired {desired.shape} and achieved {achieved.shape} returns differ in shape")
     if desired.shape[0] == 0:
-        return np.zeros(0)
+        return np.zeros((0, desired.shape[1]))
     scale = objective_range(desired) if value_range is None else np.asarray(value_range, dtype=np.float64)
-    return command_shortfall(desired, achieved, scale).max(axis=1)
+    return command_shortfall(desired, achieved, scale)
+
+
+def worst_shortfalls(
+    desired_returns: np.ndarray, achieved_returns: np.ndarray, value_range: np.ndarray | None = None
+) -> np.ndarray:
+    """Each command's largest normalised shortfall over its objectives (ranges from the commands
+    themselves unless `value_range` is given); a command is delivered where it is within tolerance."""
+    each = shortfalls(desired_returns, achieved_returns, value_range)
+    return each.max(axis=1) if each.shape[0] else np.zeros(0)
 
 
 def fidelity(

@@ -241,6 +241,22 @@ def test_eval_settles_a_front_on_request(tmp_path: Path) -> None:
     assert sum(a != b for a, b in zip(plain["points"], settled["points"], strict=True)) == 1
     table = pcn("eval", str(folder), "--settle", "4").stdout
     assert "buffer_fidelity: 0.833333" in table and table.count(": delivered") == 6
+    assert "commands missed" not in table
+    # Per objective, as fidelity measures it: below the command, over the spread of the commands.
+    assert plain["objectives"] == ["time", "treasure"]
+    desired = np.array([p["desired_return"] for p in plain["points"]])
+    achieved = np.array([p["achieved_return"] for p in plain["points"]])
+    by_hand = np.maximum(desired - achieved, 0) / (desired.max(axis=0) - desired.min(axis=0))
+    np.testing.assert_allclose(plain["shortfalls"], by_hand)
+    (missed,) = np.flatnonzero(by_hand.max(axis=1) > 0.05)
+    short = [(by_hand[missed, j], name) for j, name in enumerate(plain["objectives"]) if by_hand[missed, j] > 0.05]
+    table = pcn("eval", str(folder)).stdout
+    line = next(row for row in table.splitlines() if "short by" in row)
+    on = ", ".join(f"{name} {v:.0%}" for v, name in sorted(short, reverse=True))
+    assert line.endswith(f"short by {max(short)[0]:.0%} of a range ({on})"), line
+    counts = ", ".join(f"{name} 1" for j, name in enumerate(plain["objectives"]) if by_hand[missed, j] > 0.05)
+    assert f"  1 of 6 commands missed; short on {counts}\n" in table
+    assert table.count(": delivered") == 5
     for flags, message in (
         (("--settle", "-1"), "--settle must be at least 0"),
         (("--settle", "2", "--rewrite-front"), "a settled front asks others"),

@@ -16,6 +16,8 @@ from agent.evaluation import (
     fidelity,
     objective_range,
     settle_commands,
+    shortfalls,
+    worst_shortfalls,
 )
 from agent.metrics import hypervolume, indicators
 from agent.pcn import make_env
@@ -54,6 +56,21 @@ def test_fidelity_counts_commands_within_tolerance_on_every_objective() -> None:
     assert result["mean_shortfall"] == pytest.approx((0.0 + 0.3 / 4.8 + 0.2 / 4.8) / 3)
     # a looser tolerance delivers all three
     assert fidelity(desired, achieved, tolerance=0.07)["fidelity"] == 1.0
+
+
+def test_shortfalls_per_objective_and_worst() -> None:
+    desired = np.array([[-1.0, 1.0], [-3.0, 5.0], [-5.0, 5.8]])
+    achieved = np.array([[-1.0, 1.0], [-3.1, 4.7], [-4.0, 5.6]])
+    # the case above per objective, on the range (4, 4.8)
+    expected = [[0.0, 0.0], [0.1 / 4, 0.3 / 4.8], [0.0, 0.2 / 4.8]]
+    np.testing.assert_allclose(shortfalls(desired, achieved), expected)
+    np.testing.assert_allclose(worst_shortfalls(desired, achieved), [0.0, 0.3 / 4.8, 0.2 / 4.8])
+    # on a given range instead of the commands' own
+    np.testing.assert_allclose(shortfalls(desired, achieved, np.array([1.0, 1.0]))[1], [0.1, 0.3])
+    assert shortfalls(np.zeros((0, 2)), np.zeros((0, 2))).shape == (0, 2)
+    assert worst_shortfalls(np.zeros((0, 2)), np.zeros((0, 2))).shape == (0,)
+    with pytest.raises(ValueError, match="differ in shape"):
+        shortfalls(desired, achieved[:2])
 
 
 def test_a_single_command_is_judged_on_its_own_magnitude() -> None:
