@@ -299,9 +299,10 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
         env.close()
     metrics = scorer.score(points)
     metrics.update({f"buffer_{name}": value for name, value in buffer_scores.items()})
+    shape = (len(points), len(meta.ref_point))
     each = shortfalls(
-        np.array([p.desired_return for p in points], dtype=np.float64).reshape(len(points), -1),
-        np.array([p.achieved_return for p in points], dtype=np.float64).reshape(len(points), -1),
+        np.array([p.desired_return for p in points], dtype=np.float64).reshape(shape),
+        np.array([p.achieved_return for p in points], dtype=np.float64).reshape(shape),
     )
     return {
         "checkpoint": str(path),

@@ -89,10 +89,18 @@ def indicators(
     num_weights: int = 50,
     known_front: np.ndarray | None = None,
 ) -> dict[str, float]:
-    """Every indicator of the front formed by `achieved_returns` (dominated points are dropped)."""
-    points = np.atleast_2d(np.asarray(achieved_returns, dtype=np.float64))
+    """Every indicator of the front formed by `achieved_returns` (dominated points are dropped). An
+    empty front (a checkpoint whose front holds no point) covers no hypervolume and has no utility:
+    hypervolume and its ratio 0, expected utility and the distances to a known front NaN."""
+    dim = np.asarray(ref_point).size
+    points = np.asarray(achieved_returns, dtype=np.float64).reshape(-1, dim)
+    if points.shape[0] == 0:
+        empty = {"hypervolume": 0.0, "expected_utility": math.nan, "cardinality": 0.0, "sparsity": 0.0}
+        if known_front is not None:
+            empty |= {"igd": math.nan, "additive_epsilon": math.nan, "maximum_utility_loss": math.nan}
+            empty["hypervolume_ratio"] = 0.0 if hypervolume(known_front, ref_point) > 0 else math.nan
+        return empty
     front = pareto_front(points)
-    dim = points.shape[1]
     weights = equally_spaced_weights(dim, num_weights)
     result: dict[str, float] = {
         "hypervolume": hypervolume(front, ref_point),

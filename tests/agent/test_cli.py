@@ -217,6 +217,23 @@ def test_eval_rewrite_front_puts_this_codes_rollouts_into_the_checkpoint(
             rewrite_front(folder, other, printed["metrics"])
 
 
+def test_eval_of_an_empty_front_reports_no_commands(ccdst_checkpoint: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "ck"
+    shutil.copytree(ccdst_checkpoint, folder)
+    front = json.loads((folder / "front.json").read_text())
+    front["points"] = []
+    (folder / "front.json").write_text(json.dumps(front))
+    proc = pcn("eval", str(folder), "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["points"] == [] and result["shortfalls"] == []
+    assert result["metrics"]["hypervolume"] == 0.0 and result["metrics"]["cardinality"] == 0.0
+    assert result["metrics"]["expected_utility"] is None and result["metrics"]["fidelity"] is None
+    table = pcn("eval", str(folder)).stdout
+    assert table.startswith("ccdst-v0: 0 commands\n") and "expected_utility: n/a" in table
+    assert "missed" not in table
+
+
 def test_eval_settles_a_front_on_request(tmp_path: Path) -> None:
     from agent.config import preset_config
     from agent.pcn import PCNTrainer

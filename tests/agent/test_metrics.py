@@ -41,6 +41,17 @@ def test_a_missing_point_shows_in_every_indicator() -> None:
     assert result["cardinality"] == 5
 
 
+def test_an_empty_front_scores_nothing_without_failing() -> None:
+    front = known_front("ccdst-v0")
+    result = indicators(np.zeros((0, 2)), CCDST_REF_POINT, 50, front)
+    assert result["hypervolume"] == 0.0 and result["hypervolume_ratio"] == 0.0 and result["cardinality"] == 0
+    for name in ("expected_utility", "igd", "additive_epsilon", "maximum_utility_loss"):
+        assert np.isnan(result[name]), name
+    # the same keys as a front with points, so tables and the run store line up
+    assert result.keys() == indicators(front, CCDST_REF_POINT, 50, front).keys()
+    assert indicators([], CCDST_REF_POINT).keys() == {"hypervolume", "expected_utility", "cardinality", "sparsity"}
+
+
 def test_expected_utility_is_the_mean_best_weighted_sum() -> None:
     front = np.array([[1.0, 0.0], [0.0, 1.0]])
     weights = equally_spaced_weights(2, 50)
