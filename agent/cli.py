@@ -277,7 +277,6 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
     import agent.envs as envs
     from agent.checkpoint import load_checkpoint
     from agent.evaluation import Scorer, evaluate_commands, fidelity, point_dicts, settle_commands, shortfalls
-    from agent.objectives import objective_names
 
     checkpoint = load_checkpoint(path)
     meta = checkpoint.meta
@@ -299,7 +298,7 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
         env.close()
     metrics = scorer.score(points)
     metrics.update({f"buffer_{name}": value for name, value in buffer_scores.items()})
-    shape = (len(points), len(meta.ref_point))
+    shape = (len(points), meta.spaces.reward_dim)
     each = shortfalls(
         np.array([p.desired_return for p in points], dtype=np.float64).reshape(shape),
         np.array([p.achieved_return for p in points], dtype=np.float64).reshape(shape),
@@ -307,7 +306,7 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
     return {
         "checkpoint": str(path),
         "env": meta.env.id,
-        "objectives": objective_names(meta.env.id, len(meta.ref_point)),
+        "objectives": meta.spaces.objective_names,
         "points": point_dicts(points),
         # per point, per objective: how far it fell below its command, as a share of the range
         # fidelity measures it on (0 where met); a point is delivered where every one is <= 5%

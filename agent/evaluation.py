@@ -234,8 +234,7 @@ def worst_shortfalls(
 ) -> np.ndarray:
     """Each command's largest normalised shortfall over its objectives (ranges from the commands
     themselves unless `value_range` is given); a command is delivered where it is within tolerance."""
-    each = shortfalls(desired_returns, achieved_returns, value_range)
-    return each.max(axis=1) if each.shape[0] else np.zeros(0)
+    return shortfalls(desired_returns, achieved_returns, value_range).max(axis=1, initial=0.0)
 
 
 def fidelity(

@@ -105,7 +105,7 @@ class Exploration:
         env_indices = np.asarray(env_indices, dtype=np.int64)
         timesteps = np.asarray(timesteps, dtype=np.int64)
         drawn_at = self._held_at[env_indices]
-        redraw = (drawn_at < 0) | (timesteps < drawn_at) | (timesteps - drawn_at >= self.hold)
+        redraw = (drawn_at < 0) | (timesteps - drawn_at >= self.hold)
         if redraw.any():
             # one draw for all of them, row after row, as many single draws in row order would be
             self._held[env_indices[redraw]] = self.uniform_actions(int(redraw.sum()))

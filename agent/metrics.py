@@ -93,28 +93,21 @@ def indicators(
     empty front (a checkpoint whose front holds no point) covers no hypervolume and has no utility:
     hypervolume and its ratio 0, expected utility and the distances to a known front NaN."""
     dim = np.asarray(ref_point).size
-    points = np.asarray(achieved_returns, dtype=np.float64).reshape(-1, dim)
-    if points.shape[0] == 0:
-        empty = {"hypervolume": 0.0, "expected_utility": math.nan, "cardinality": 0.0, "sparsity": 0.0}
-        if known_front is not None:
-            empty |= {"igd": math.nan, "additive_epsilon": math.nan, "maximum_utility_loss": math.nan}
-            empty["hypervolume_ratio"] = 0.0 if hypervolume(known_front, ref_point) > 0 else math.nan
-        return empty
-    front = pareto_front(points)
+    front = pareto_front(np.asarray(achieved_returns, dtype=np.float64).reshape(-1, dim))
+    some = len(front) > 0
     weights = equally_spaced_weights(dim, num_weights)
     result: dict[str, float] = {
         "hypervolume": hypervolume(front, ref_point),
-        "expected_utility": expected_utility(front, weights),
+        "expected_utility": expected_utility(front, weights) if some else math.nan,
         "cardinality": float(len(front)),
         "sparsity": float(pi.sparsity(list(front))) if len(front) > 1 else 0.0,
     }
     if known_front is not None:
         known = np.asarray(known_front, dtype=np.float64)
-        result["igd"] = igd(front, known)
-        result["additive_epsilon"] = additive_epsilon(front, known)
-        result["maximum_utility_loss"] = float(
-            pi.maximum_utility_loss(list(front), list(known), weights_set=np.array(weights))
-        )
+        result["igd"] = igd(front, known) if some else math.nan
+        result["additive_epsilon"] = additive_epsilon(front, known) if some else math.nan
+        loss = pi.maximum_utility_loss(list(front), list(known), weights_set=np.array(weights)) if some else math.nan
+        result["maximum_utility_loss"] = float(loss)
         known_hv = hypervolume(known, ref_point)
         result["hypervolume_ratio"] = result["hypervolume"] / known_hv if known_hv > 0 else math.nan
     return result
