@@ -262,6 +262,14 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         "fidelity is reported as buffer_fidelity",
     )
     p.add_argument(
+        "--settle-horizons",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --settle: first ask each missed command as it is at up to N nearby horizons "
+        "(agent.evaluation.nearby_horizons; default: the checkpoint's own settle_horizons, 0 where it has none)",
+    )
+    p.add_argument(
         "--rewrite-front",
         action="store_true",
         help="write the achieved returns and metrics into the checkpoint's front.json and checkpoint.json "
@@ -270,10 +278,13 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_eval)
 
 
-def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -> dict[str, Any]:
+def evaluate_checkpoint(
+    path: Path, episodes: int, seed: int, settle: int = 0, settle_horizons: int | None = None
+) -> dict[str, Any]:
     """The points and metrics `pcn eval --json` prints: every command of the checkpoint's front
     rolled out `episodes` times (seeds seed, seed + 1, ...), scored with fidelity included; with
-    `settle` rounds, the front settled on what the policy delivers (the same seeds each time)."""
+    `settle` rounds, the front settled on what the policy delivers (the same seeds each time), first
+    at `settle_horizons` nearby horizons (None: the checkpoint config's own, as training settled)."""
     import agent.envs as envs
     from agent.checkpoint import load_checkpoint
     from agent.evaluation import Scorer, evaluate_commands, fidelity, point_dicts, settle_commands, shortfalls
@@ -291,8 +302,18 @@ def evaluate_checkpoint(path: Path, episodes: int, seed: int, settle: int = 0) -
             buffer_scores = fidelity(
                 np.array([p.desired_return for p in points]), np.array([p.achieved_return for p in points])
             )
+            horizons = meta.config.get("settle_horizons", 0) if settle_horizons is None else settle_horizons
+            if isinstance(horizons, bool) or not isinstance(horizons, int) or horizons < 0:
+                raise CLIError(f"{path.name}: settle_horizons must be a whole number >= 0, got {horizons!r}")
             _, points, _ = settle_commands(
-                checkpoint.policy, env, commands, points, lambda _: seeds, settle, ref_point=scorer.ref_point
+                checkpoint.policy,
+                env,
+                commands,
+                points,
+                lambda _: seeds,
+                settle,
+                ref_point=scorer.ref_point,
+                horizons=horizons,
             )
     finally:
         env.close()
@@ -330,12 +351,16 @@ def run_eval(args: argparse.Namespace) -> int:
         raise CLIError("--episodes must be at least 1")
     if args.settle < 0:
         raise CLIError("--settle must be at least 0")
+    if args.settle_horizons is not None and args.settle_horizons < 0:
+        raise CLIError("--settle-horizons must be at least 0")
+    if args.settle_horizons and not args.settle:
+        raise CLIError("--settle-horizons applies to a settled front: give --settle ROUNDS too")
     if args.settle and args.rewrite_front:
         raise CLIError(
             "--rewrite-front keeps the saved commands; a settled front asks others "
             "(train with --settle-rounds to save one)"
         )
-    result = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed, args.settle)
+    result = evaluate_checkpoint(args.checkpoint, args.episodes, args.seed, args.settle, args.settle_horizons)
     if args.rewrite_front:
         from agent.checkpoint import rewrite_front
 

@@ -177,6 +177,12 @@ class PCNConfig:
     to deliver. The metrics keep the evaluated commands' own share as `buffer_fidelity`. The tries
     neither train nor choose the network and are not charged to `total_timesteps`. For
     deterministic environments: on a stochastic one a try is one draw."""
+    settle_horizons: int = 0
+    """Before `settle_rounds`' lowering, ask each missed command as it is at up to this many nearby
+    horizons (2% of its horizon either way, then 4%, ...), taking the first delivered by the same
+    rule: where the outcome swings with the horizon, this keeps the front's own trade-off (0: off;
+    `agent.evaluation.nearby_horizons`). Applies where `settle_rounds` settles the front (it
+    is the switch: `--settle-rounds 0` settles nothing)."""
     eval_command_samples: int = 0
     """Extra commands per evaluation, drawn the way training draws its commands (a top
     non-dominated return with one objective raised by up to one standard deviation); those whose
@@ -222,6 +228,8 @@ class PCNConfig:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
         if self.settle_rounds < 0:
             raise ValueError(f"settle_rounds must be >= 0, got {self.settle_rounds}")
+        if self.settle_horizons < 0:
+            raise ValueError(f"settle_horizons must be >= 0, got {self.settle_horizons}")
         if self.keep_evaluations < 0:
             raise ValueError(f"keep_evaluations must be >= 0, got {self.keep_evaluations}")
         if self.eval_command_samples < 0:

@@ -251,6 +251,19 @@ def fidelity(
     return {"fidelity": float(np.mean(worst <= tolerance)), "mean_shortfall": float(np.mean(worst))}
 
 
+def nearby_horizons(horizon: float, count: int) -> list[float]:
+    """The first `count` horizons near `horizon` that settling tries (`settle_commands`): a step of
+    2% of it (at least one time step) either way, the longer first, then two steps, ...; none below
+    one step, and none twice."""
+    step = max(1.0, float(round(0.02 * horizon)))
+    near: list[float] = []
+    k = 1
+    while len(near) < count:  # the longer horizon always counts, so this ends
+        near.extend(candidate for candidate in (horizon + k * step, horizon - k * step) if candidate >= 1.0)
+        k += 1
+    return near[:count]
+
+
 def settle_commands(
     policy: ActingPolicy,
     env: gym.Env | Sequence[gym.Env],
@@ -261,6 +274,7 @@ def settle_commands(
     tolerance: float = FIDELITY_TOLERANCE,
     trajectories: list[Trajectory] | None = None,
     ref_point: np.ndarray | None = None,
+    horizons: int = 0,
 ) -> tuple[list[Command], list[FrontPoint], int]:
     """Settle a front on what the policy delivers. `points` are the rollouts of `commands`. Each
     round judges every command as `fidelity` judges it (on the ranges of the commands as they stand
@@ -275,6 +289,13 @@ def settle_commands(
     (a missed landing whose achieved return, asked again, crashes stays a missed landing); a
     command no try settles stays as it was.
 
+    With `horizons`, before those rounds each missed command is first asked *as it is*, its desired
+    return unchanged, at up to `horizons` nearby horizons (`nearby_horizons`: 2% of the horizon either
+    way, at least one step, then twice that, ...), the missed ones together, one horizon a round; the
+    first delivered is taken by the same rule. A chaotic task's outcome swings with the horizon the
+    network is given (the lander lands at some horizons near a landing command's and crashes at
+    others), so this finds the front's own trade-off where lowering would give it up.
+
     A deterministic policy in a deterministic environment does again what it did, so a settled
     command is one it delivers whenever it is asked; on a stochastic one a try is one draw.
     `seeds(n)` gives the seeds of n rollouts (as `evaluate_commands` takes them). Returns the
@@ -282,6 +303,8 @@ def settle_commands(
     took."""
     if rounds < 0:
         raise ValueError(f"rounds must be >= 0, got {rounds}")
+    if horizons < 0:
+        raise ValueError(f"horizons must be >= 0, got {horizons}")
     if len(commands) != len(points):
         raise ValueError(f"{len(points)} points for {len(commands)} commands")
     settled, outcomes, spent = list(commands), list(points), 0
@@ -297,17 +320,52 @@ def settle_commands(
         swapped[i] = outcome
         return hypervolume(swapped, ref_point) >= hypervolume(current, ref_point)
 
+    def delivered(asked: np.ndarray, outcome: np.ndarray, scale: np.ndarray) -> bool:
+        return bool(np.all(command_shortfall(asked, outcome, scale) <= tolerance))
+
+    def roll(tries: list[Command]) -> list[FrontPoint]:
+        nonlocal spent
+        fresh = evaluate_commands(policy, env, tries, seeds(len(tries)), trajectories=trajectories)
+        spent += round(sum(p.length * len(p.achieved_returns) for p in fresh))
+        return fresh
+
+    def take(i: int, command: Command, point: FrontPoint, scale: np.ndarray) -> bool:
+        """Put the try in command i's place where the rule above allows it."""
+        outcome = np.asarray(point.achieved_return, dtype=np.float64)
+        keeps = delivered(command[0], outcome, scale) and (
+            delivered(first[i], outcome, scale) or hypervolume_holds(i, outcome)
+        )
+        if keeps:
+            settled[i], outcomes[i] = command, point
+        return keeps
+
+    if horizons and outcomes:
+        # the desired returns stay as they are in this phase, and so do the ranges they are judged on
+        desired = np.array([p.desired_return for p in outcomes], dtype=np.float64)
+        scale = objective_range(desired)
+        pending = {
+            i: nearby_horizons(float(settled[i][1]), horizons)
+            for i in range(len(outcomes))
+            if not delivered(desired[i], np.asarray(outcomes[i].achieved_return, dtype=np.float64), scale)
+        }
+        for k in range(horizons):
+            if not pending:
+                break
+            asking = list(pending)  # nearby_horizons gives each exactly `horizons`
+            at = [(np.array(settled[i][0], dtype=np.float64), pending[i][k]) for i in asking]
+            for i, command, point in zip(asking, at, roll(at), strict=True):
+                if take(i, command, point, scale):
+                    del pending[i]
+
     for _ in range(rounds):
         if not outcomes:
             break
         desired = np.array([p.desired_return for p in outcomes], dtype=np.float64)
         achieved = np.array([p.achieved_return for p in outcomes], dtype=np.float64)
         scale = objective_range(desired)
-
-        def delivered(asked: np.ndarray, outcome: np.ndarray, scale: np.ndarray = scale) -> bool:
-            return bool(np.all(command_shortfall(asked, outcome, scale) <= tolerance))
-
-        missed = [i for i in range(len(outcomes)) if tried[i] < rounds and not delivered(desired[i], achieved[i])]
+        missed = [
+            i for i in range(len(outcomes)) if tried[i] < rounds and not delivered(desired[i], achieved[i], scale)
+        ]
         if not missed:
             break
         tries: list[Command] = []
@@ -318,14 +376,9 @@ def settle_commands(
             else:
                 previous = last.get(i, outcomes[i])
                 tries.append((np.asarray(previous.achieved_return, dtype=np.float64), max(float(previous.length), 1.0)))
-        fresh = evaluate_commands(policy, env, tries, seeds(len(tries)), trajectories=trajectories)
-        spent += round(sum(p.length * len(p.achieved_returns) for p in fresh))
-        for i, command, point in zip(missed, tries, fresh, strict=True):
+        for i, command, point in zip(missed, tries, roll(tries), strict=True):
             tried[i] += 1
-            outcome = np.asarray(point.achieved_return, dtype=np.float64)
-            if delivered(command[0], outcome) and (delivered(first[i], outcome) or hypervolume_holds(i, outcome)):
-                settled[i], outcomes[i] = command, point
-            else:
+            if not take(i, command, point, scale):
                 last[i] = point
     return settled, outcomes, spent
 

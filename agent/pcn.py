@@ -525,7 +525,8 @@ class PCNTrainer:
 
     def settle_front(self) -> int:
         """Settle the run's front (the last or the kept evaluation's) on what the policy delivers
-        (`agent.evaluation.settle_commands`, `settle_rounds` tries per missed command). Its commands
+        (`agent.evaluation.settle_commands`: `settle_horizons` nearby horizons, then `settle_rounds`
+        lowering tries per missed command). Its commands
         and points become the run's, and so the saved checkpoint's; its metrics gain
         `buffer_fidelity` and `buffer_mean_shortfall`, the evaluated commands' own. The tries neither
         train nor choose the network, so like `pcn eval` they are not charged to the budget; the
@@ -543,6 +544,7 @@ class PCNTrainer:
             self._evaluation_seeds,
             self.config.settle_rounds,
             ref_point=self.scorer.ref_point,
+            horizons=self.config.settle_horizons,
         )
         # the evaluated front's own shares (its sampled commands' points included, as in its fidelity)
         before = {name: self.last_eval.get(name, math.nan) for name in ("fidelity", "mean_shortfall")}

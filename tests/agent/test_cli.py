@@ -256,6 +256,15 @@ def test_eval_settles_a_front_on_request(tmp_path: Path) -> None:
     assert settled["metrics"]["buffer_fidelity"] == plain["metrics"]["fidelity"]
     assert settled["metrics"]["hypervolume"] == pytest.approx(plain["metrics"]["hypervolume"])
     assert sum(a != b for a, b in zip(plain["points"], settled["points"], strict=True)) == 1
+    # Asked as it is at nearby horizons first (measured: at the sixth, horizon 1 for its 4), the missed
+    # command is delivered as the buffer gave it, a trade-off lowering gives up: a larger hypervolume.
+    far = json.loads(pcn("eval", str(folder), "--json", "--settle", "4", "--settle-horizons", "8").stdout)
+    assert far["metrics"]["fidelity"] == 1.0 and far["metrics"]["hypervolume"] > settled["metrics"]["hypervolume"]
+    kept = [a["desired_return"] == b["desired_return"] for a, b in zip(plain["points"], far["points"], strict=True)]
+    moved = [a["desired_horizon"] != b["desired_horizon"] for a, b in zip(plain["points"], far["points"], strict=True)]
+    assert all(kept) and sum(moved) == 1
+    short = json.loads(pcn("eval", str(folder), "--json", "--settle", "4", "--settle-horizons", "4").stdout)
+    assert short["points"] == settled["points"]  # four horizons find none: lowering settles it as without
     table = pcn("eval", str(folder), "--settle", "4").stdout
     assert "buffer_fidelity: 0.833333" in table and table.count(": delivered") == 6
     assert "commands missed" not in table
@@ -277,7 +286,18 @@ def test_eval_settles_a_front_on_request(tmp_path: Path) -> None:
     for flags, message in (
         (("--settle", "-1"), "--settle must be at least 0"),
         (("--settle", "2", "--rewrite-front"), "a settled front asks others"),
+        (("--settle", "2", "--settle-horizons", "-1"), "--settle-horizons must be at least 0"),
+        (("--settle-horizons", "3"), "give --settle ROUNDS too"),
     ):
         proc = pcn("eval", str(folder), *flags)
         assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
     assert (folder / "front.json").read_text() == saved  # nothing rewritten
+    # a checkpoint whose own settle_horizons is not a count is refused by name, not followed
+    meta_text = (folder / "checkpoint.json").read_text()
+    meta = json.loads(meta_text)
+    meta["config"]["settle_horizons"] = "40; rm -rf /"
+    (folder / "checkpoint.json").write_text(json.dumps(meta))
+    proc = pcn("eval", str(folder), "--settle", "2")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "ck: settle_horizons must be a whole number >= 0, got '40; rm -rf /'" in proc.stderr
+    (folder / "checkpoint.json").write_text(meta_text)

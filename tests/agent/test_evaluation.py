@@ -14,6 +14,7 @@ from agent.evaluation import (
     command_shortfall,
     evaluate_commands,
     fidelity,
+    nearby_horizons,
     objective_range,
     settle_commands,
     shortfalls,
@@ -224,3 +225,55 @@ def test_settling_replaces_missed_commands_by_nearby_ones_delivered_and_never_sh
     assert settle_commands(policy, env, commands, points, lambda n: [0], 0) == (commands, points, 0)
     with pytest.raises(ValueError, match="rounds must be >= 0"):
         settle_commands(policy, env, commands, points, lambda n: [0], -1)
+
+
+def test_nearby_horizons_step_two_percent_either_way_the_longer_first_and_never_below_one() -> None:
+    assert nearby_horizons(200.0, 6) == [204.0, 196.0, 208.0, 192.0, 212.0, 188.0]
+    assert nearby_horizons(15.0, 5) == [16.0, 14.0, 17.0, 13.0, 18.0]  # at least one step
+    assert nearby_horizons(2.0, 4) == [3.0, 1.0, 4.0, 5.0]  # nothing below one step, nothing twice
+    assert nearby_horizons(112.0, 0) == []
+
+
+class HorizonPolicy:
+    """Delivers the second objective as asked; the first only at horizon 3 (exactly as asked), two
+    less at any other horizon: a policy whose outcome swings with the horizon it is given."""
+
+    reward_dim = 2
+    continuous = True
+    max_return = np.array([20.0, 20.0], dtype=np.float32)
+
+    def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
+        at_three = np.asarray(desired_horizon, dtype=np.float64).reshape(-1) == 3.0
+        first = np.where(at_three, desired_return[:, 0], desired_return[:, 0] - 2.0)
+        return np.stack([first, desired_return[:, 1]], axis=1).astype(np.float32)
+
+
+def test_settling_asks_a_missed_command_as_it_is_at_nearby_horizons_first() -> None:
+    env = EchoEnv()
+    policy = HorizonPolicy()
+    # the range of the first objective is 10: asked at horizon 1, (10, 0) gets (8, 0), short by 0.2
+    commands = [(np.array(c, dtype=np.float64), 1.0) for c in ([10.0, 0.0], [0.0, 10.0])]
+    points = evaluate_commands(policy, env, commands, [0])
+    assert [p.achieved_return for p in points] == [[8.0, 0.0], [-2.0, 10.0]]
+    ref = np.array([-5.0, -5.0])
+
+    # horizons 2 then 3 (nearby_horizons(1, 2)): the second try delivers each command as it was asked
+    settled, outcomes, spent = settle_commands(
+        policy, env, commands, points, lambda n: [0], 4, ref_point=ref, horizons=2
+    )
+    assert [([float(x) for x in c], h) for c, h in settled] == [([10.0, 0.0], 3.0), ([0.0, 10.0], 3.0)]
+    assert [p.achieved_return for p in outcomes] == [[10.0, 0.0], [0.0, 10.0]]
+    assert spent == 4  # two one-step tries for each command, no lowering round needed
+    assert evaluate_commands(policy, env, settled, [0]) == outcomes
+
+    # one horizon (2) is not enough, and lowering never is: away from horizon 3 every try gets two less
+    # than it asks (8.25 -> 6.25, 8 -> 6, 6 -> 4, 4 -> 2), so both commands stay as they were, missed
+    settled, outcomes, spent = settle_commands(
+        policy, env, commands, points, lambda n: [0], 4, ref_point=ref, horizons=1
+    )
+    assert settled == commands and outcomes == points
+    assert spent == 2 + 4 * 2  # one horizon each, then four lowering rounds of two commands
+    # without horizons the lowering alone: the same, with the horizon tries' steps saved
+    assert settle_commands(policy, env, commands, points, lambda n: [0], 4, ref_point=ref) == (commands, points, 8)
+    with pytest.raises(ValueError, match="horizons must be >= 0"):
+        settle_commands(policy, env, commands, points, lambda n: [0], 4, horizons=-1)

@@ -491,5 +491,22 @@ def test_settling_the_front_delivers_more_of_it_and_the_checkpoint_keeps_it(tmp_
     assert [p["desired_return"] for p in replay["points"]] == [p["desired_return"] for p in result.front_points]
     assert replay["metrics"]["fidelity"] == 1.0
     assert load_checkpoint(path).meta.metrics["buffer_fidelity"] == pytest.approx(5 / 6)
+    # With nearby horizons first (settle_horizons), the same missed command is delivered as the
+    # buffer gave it, (-4, 5.57), asked at another horizon (`pcn eval --settle-horizons 8` on this
+    # run, tests/agent/test_cli.py): the same network, a larger hypervolume, the checkpoint keeps it.
+    far = tiny_trainer(1_500, seed=0, settle_rounds=4, settle_horizons=8)
+    wide = far.train()
+    assert wide.steps == before.steps and wide.metrics["fidelity"] == 1.0
+    assert wide.metrics["hypervolume"] > result.metrics["hypervolume"]
+    moved = [
+        (a, b)
+        for a, b in zip(before.front_points, wide.front_points, strict=True)
+        if a["desired_horizon"] != b["desired_horizon"]
+    ]
+    assert len(moved) == 1 and moved[0][1]["desired_return"] == moved[0][0]["desired_return"]
+    assert [a["desired_return"] for a in before.front_points] == [b["desired_return"] for b in wide.front_points]
+    saved = evaluate_checkpoint(far.save(tmp_path / "far"), episodes=1, seed=0)
+    assert [p["achieved_return"] for p in saved["points"]] == [p["achieved_return"] for p in wide.front_points]
+    far.close()
     plain.close()
     trainer.close()
