@@ -54,7 +54,8 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
     stochastic = preset_config("mo-lunar-lander-continuous-v3").to_dict()
     deterministic = preset_config("mo-lunar-lander-continuous-deterministic-v0").to_dict()
     differing = {k for k in stochastic if stochastic[k] != deterministic[k]}
-    assert differing == {"env_id", "settle_rounds"}
+    assert differing == {"env_id", "settle_rounds", "settle_horizons"}
+    assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
 
 
 def test_the_defaults_and_the_edges_of_each_range_are_valid() -> None:
