@@ -4,6 +4,7 @@ lane, the link brings the same view back, and the page fits a phone without scro
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 from pathlib import Path
@@ -13,6 +14,7 @@ from urllib.parse import parse_qs, urlencode, urlsplit
 import numpy as np
 import pytest
 from e2e_helpers import CCDST, Server, save_screenshot
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 
 from agent.checkpoint import Checkpoint, load_checkpoint
 from agent.evaluation import run_episode
@@ -135,7 +137,10 @@ def test_three_bundled_lander_trade_offs_with_video_at_desktop_and_phone_width(
     # The same page on a phone's width (no second round of rollouts): nothing scrolls sideways.
     page.set_viewport_size({"width": 390, "height": 844})
     page.wait_for_function("() => document.getElementById('sbs-returns').clientWidth < 640")
-    page.wait_for_timeout(300)
+    # every chart relays out after the resize, the last one later on a loaded machine: give the page
+    # up to 5 s to stop scrolling sideways before judging it (a page that keeps scrolling still fails)
+    with contextlib.suppress(PlaywrightTimeoutError):
+        page.wait_for_function("() => document.documentElement.scrollWidth <= 390", timeout=5_000)
     width = page.evaluate("() => document.documentElement.scrollWidth")
     assert width <= 390, f"the page scrolls sideways at 390 px ({width} px wide)"
     assert wait_until_played(page, 3) == lanes
