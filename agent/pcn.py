@@ -443,10 +443,14 @@ class PCNTrainer:
             everything = np.array([p.achieved_return for p in points + sampled])
             keep = non_dominated_mask(everything)[len(points) :]
             seen = {tuple(p.achieved_return) for p in points}
-            for point, kept in zip(sampled, keep, strict=True):
+            joined: list[tuple[np.ndarray, float]] = []
+            for point, command, kept in zip(sampled, sampled_commands, keep, strict=True):
                 if kept and tuple(point.achieved_return) not in seen:
                     seen.add(tuple(point.achieved_return))
                     points.append(point)
+                    joined.append(command)
+            # one command per point: a kept evaluation re-asks (pcn compare) and settles its sampled ones too
+            commands = commands + joined
         metrics = self.scorer.score(points)
         point_list = point_dicts(points)
         self.last_eval, self.last_points, self.last_commands = metrics, point_list, commands
@@ -533,7 +537,7 @@ class PCNTrainer:
         environment steps they took are returned and logged."""
         if not self.last_points:
             self.evaluate()
-        count = len(self.last_commands)
+        count = len(self.last_commands)  # one per point (`evaluate` keeps the sampled ones that joined)
         points = [ckpt.FrontPoint.model_validate(p) for p in self.last_points]
         asked, extra = points[:count], points[count:]
         commands, settled, spent = settle_commands(

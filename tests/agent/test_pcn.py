@@ -173,8 +173,19 @@ def test_sampled_evaluation_commands_only_add_new_non_dominated_points() -> None
         assert sum(np.array_equal(mine, other) for other in achieved) == 1
         assert not any(np.all(other >= mine) and np.any(other > mine) for other in achieved)
     assert sampled.last_eval["hypervolume"] > plain.last_eval["hypervolume"]
+    # one command per point, the joined samples' own: a kept evaluation re-asks and settles them too
+    assert len(sampled.last_commands) == len(extended)
+    for (command, horizon), point in zip(sampled.last_commands, extended, strict=True):
+        assert np.allclose(command, point["desired_return"]) and horizon == pytest.approx(point["desired_horizon"])
     plain.close()
     sampled.close()
+    settled = tiny_trainer(steps=600, seed=2, eval_command_samples=40, keep_best=True, settle_rounds=4)
+    settled.train()
+    asked = settled.evaluation_commands()
+    assert len(asked) == len(settled.last_points) > len(base)
+    for (command, horizon), point in zip(asked, settled.last_points, strict=True):
+        assert np.allclose(command, point["desired_return"]) and horizon == pytest.approx(point["desired_horizon"])
+    settled.close()
 
 
 @pytest.mark.parametrize("clip_targets", [True, False])
