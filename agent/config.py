@@ -349,6 +349,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "eval_every": 20_000,
         "eval_max_points": 20,
         # A landing is one evaluation's outcome (1-3 of a run's 15 evaluations hold one): keep the best.
+        # Asking 20 sampled commands at every evaluation as well (eval_command_samples) landed 9 of the
+        # 10 seeds it was chosen on and was level on 10 held-out ones: not adopted (docs/results.md,
+        # "Asking more at every evaluation").
         "keep_best": True,
         # A categorical over 21 bins per engine, the executed and stored actions quantised to the bins:
         # every buffer episode is then one the greedy policy can repeat exactly, as with discrete actions,
