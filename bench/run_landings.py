@@ -17,6 +17,7 @@ two groups two-sided Fisher tests of the fronts landing and of the evaluations l
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 from dataclasses import dataclass
@@ -80,7 +81,7 @@ def read_run(folder: Path) -> Run:
         landed=sum(p["desired_return"][0] > 0 and p["achieved_return"][0] > 0 for f in fronts for p in f.points),
         kept_step=kept_step,
         kept_lands=bool(chosen is not None and lands[chosen]),
-        kept_utility=float(utility.get(chosen, float("nan")) or float("nan")) if chosen is not None else float("nan"),
+        kept_utility=math.nan if chosen is None or utility.get(chosen) is None else float(utility[chosen] or 0.0),
         eval_steps=eval_steps,
         steps=max([f.step for f in fronts] + iteration_steps, default=0),
     )
