@@ -537,14 +537,13 @@ class PCNTrainer:
         environment steps they took are returned and logged."""
         if not self.last_points:
             self.evaluate()
-        count = len(self.last_commands)  # one per point (`evaluate` keeps the sampled ones that joined)
+        # one command per point: `evaluate` keeps the commands of the sampled points that joined
         points = [ckpt.FrontPoint.model_validate(p) for p in self.last_points]
-        asked, extra = points[:count], points[count:]
         commands, settled, spent = settle_commands(
             self.policy,
             self.envs,
             self.last_commands,
-            asked,
+            points,
             self._evaluation_seeds,
             self.config.settle_rounds,
             ref_point=self.scorer.ref_point,
@@ -552,10 +551,10 @@ class PCNTrainer:
         )
         # the evaluated front's own shares (its sampled commands' points included, as in its fidelity)
         before = {name: self.last_eval.get(name, math.nan) for name in ("fidelity", "mean_shortfall")}
-        metrics = self.scorer.score(settled + extra)
+        metrics = self.scorer.score(settled)
         metrics.update({f"buffer_{name}": value for name, value in before.items()})
         self.settled, self.last_commands = commands, commands
-        self.last_eval, self.last_points = metrics, point_dicts(settled + extra)
+        self.last_eval, self.last_points = metrics, point_dicts(settled)
         for callback in self.callbacks:
             callback.on_settled(self.global_step, metrics, self.last_points)
         logger.info(

@@ -17,6 +17,7 @@ two groups two-sided Fisher tests of the fronts landing and of the evaluations l
 from __future__ import annotations
 
 import argparse
+import bisect
 import math
 import statistics
 import sys
@@ -60,28 +61,32 @@ def read_run(folder: Path) -> Run:
     iteration_steps = sorted({m.step for m in metrics if m.name == "train/episodes"})
     utility = {m.step: m.value for m in metrics if m.name == "eval/expected_utility"}
     kept = [m.value for m in metrics if m.name == "eval/kept_step" and m.value is not None]
-    lands = {f.step: any(p["achieved_return"][0] > 0 for p in f.points) for f in fronts}
     ref = REF_POINTS[run.env]
-    counted = sum(
-        any(p["achieved_return"][0] > 0 and bool(np.all(np.array(p["achieved_return"]) > ref)) for p in f.points)
-        for f in fronts
-    )
-    eval_steps = 0
+    lands: dict[int, bool] = {}
+    counted = asked = landed = eval_steps = 0
     for front in fronts:
-        before = [s for s in iteration_steps if s <= front.step]
-        eval_steps += front.step - before[-1] if before else 0
+        achieved = np.array([p["achieved_return"] for p in front.points], dtype=np.float64).reshape(-1, len(ref))
+        asking = np.array([p["desired_return"][0] > 0 for p in front.points], dtype=bool)
+        landing = achieved[:, 0] > 0
+        lands[front.step] = bool(landing.any())
+        counted += bool(np.any(landing & np.all(achieved > ref, axis=1)))
+        asked += int(asking.sum())
+        landed += int((asking & landing).sum())
+        before = bisect.bisect_right(iteration_steps, front.step)  # the iterations at or before it
+        eval_steps += front.step - iteration_steps[before - 1] if before else 0
     kept_step = int(kept[-1]) if kept else None
     chosen = kept_step if kept_step in lands else (fronts[-1].step if fronts else None)
+    value = None if chosen is None else utility.get(chosen)
     return Run(
         name=folder.name,
         evaluations=len(fronts),
         landing_evaluations=sum(lands.values()),
         counted_evaluations=counted,
-        asked=sum(p["desired_return"][0] > 0 for f in fronts for p in f.points),
-        landed=sum(p["desired_return"][0] > 0 and p["achieved_return"][0] > 0 for f in fronts for p in f.points),
+        asked=asked,
+        landed=landed,
         kept_step=kept_step,
-        kept_lands=bool(chosen is not None and lands[chosen]),
-        kept_utility=math.nan if chosen is None or utility.get(chosen) is None else float(utility[chosen] or 0.0),
+        kept_lands=chosen is not None and lands[chosen],
+        kept_utility=math.nan if value is None else float(value),
         eval_steps=eval_steps,
         steps=max([f.step for f in fronts] + iteration_steps, default=0),
     )
