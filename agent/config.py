@@ -36,7 +36,15 @@ class PCNConfig:
     """Seed of the one numpy Generator, torch and the environments."""
 
     learning_rate: float = 1e-3
-    """Adam learning rate."""
+    """Adam learning rate (the schedule's starting rate)."""
+    learning_rate_schedule: Literal["constant", "linear", "cosine"] = "constant"
+    """How the learning rate falls over the budget: "constant" keeps it; "linear" and "cosine" take it
+    from `learning_rate` at `learning_rate_decay_start` of the budget down to `learning_rate_final` of
+    it at `total_timesteps` (agent/optim.py:scheduled_learning_rate)."""
+    learning_rate_decay_start: float = 0.5
+    """Share of `total_timesteps` after which a decaying schedule starts to fall (0: from the start)."""
+    learning_rate_final: float = 0.1
+    """A decaying schedule's last rate, as a share of `learning_rate`."""
     batch_size: int = 256
     """(episode, timestep) pairs per model update."""
     hidden_dim: int = 64
@@ -245,6 +253,10 @@ class PCNConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:
             raise ValueError("learning_rate must be positive")
+        if not 0.0 <= self.learning_rate_decay_start < 1.0:
+            raise ValueError(f"learning_rate_decay_start must be in [0, 1), got {self.learning_rate_decay_start}")
+        if not 0.0 <= self.learning_rate_final <= 1.0:
+            raise ValueError(f"learning_rate_final must be in [0, 1], got {self.learning_rate_final}")
         if self.action_head not in ("mse", "bins", "mixture"):
             raise ValueError(f"action_head must be 'mse', 'bins' or 'mixture', got {self.action_head!r}")
         if self.action_components != 0 and not 1 <= self.action_components <= 64:

@@ -10,9 +10,26 @@ trainer uses: `step` and `zero_grad`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import torch
+
+
+def scheduled_learning_rate(
+    base: float, step: int, total: int, schedule: str = "constant", decay_start: float = 0.5, final: float = 0.1
+) -> float:
+    """The learning rate at environment step `step` of a `total`-step budget: `base` until
+    `decay_start * total`, then falling ("linear" or "cosine") to `final * base` at `total` and staying
+    there. "constant" is `base` throughout."""
+    if schedule == "constant" or total <= 0:
+        return base
+    if schedule not in ("linear", "cosine"):
+        raise ValueError(f"unknown learning rate schedule {schedule!r}")
+    start = decay_start * total
+    progress = min(max((step - start) / max(total - start, 1e-9), 0.0), 1.0)
+    fall = progress if schedule == "linear" else 0.5 * (1.0 - math.cos(math.pi * progress))
+    return base * (1.0 - (1.0 - final) * fall)
 
 
 class FusedAdam:

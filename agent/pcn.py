@@ -32,7 +32,7 @@ from agent.exploration import Exploration, noise_ratio
 from agent.metrics import hypervolume, pareto_front
 from agent.model import ModelSpec, PCNModel, Policy
 from agent.objectives import objective_names
-from agent.optim import FusedAdam
+from agent.optim import FusedAdam, scheduled_learning_rate
 
 logger = logging.getLogger(__name__)
 
@@ -366,6 +366,18 @@ class PCNTrainer:
                 torch._foreach_lerp_(self._ema_pairs[0], self._ema_pairs[1], 1.0 - self.config.ema_decay)
         return float(loss.detach())
 
+    def learning_rate(self) -> float:
+        """The schedule's learning rate at the current environment step."""
+        config = self.config
+        return scheduled_learning_rate(
+            config.learning_rate,
+            self.global_step,
+            config.total_timesteps,
+            config.learning_rate_schedule,
+            config.learning_rate_decay_start,
+            config.learning_rate_final,
+        )
+
     def polish_batch(self) -> Batch:
         """A batch of the front's episodes alone, drawn as `polish_sample_by` says."""
         by_step = self.config.polish_sample_by == "step"
@@ -504,6 +516,7 @@ class PCNTrainer:
             while self.global_step < config.total_timesteps and not self.stop_requested:
                 iteration_start = time.perf_counter()
                 steps_before = self.global_step
+                self.optimizer.lr = self.learning_rate()
                 losses = [self.update() for _ in range(config.num_model_updates)]
                 commands = self.next_commands()
                 returns = self.collect(self.num_envs, commands)
@@ -594,6 +607,7 @@ class PCNTrainer:
         nd_returns = pareto_front(self.buffer.returns())
         metrics = {
             "loss": float(np.mean(losses)) if losses else math.nan,
+            "learning_rate": float(self.optimizer.lr),
             "steps_per_second": (self.global_step - steps_before) / max(elapsed, 1e-9),
             "noise_ratio": noise_ratio(
                 self.global_step,

@@ -33,6 +33,9 @@ def test_every_preset_is_a_valid_config(env_id: str) -> None:
         ({"polish_updates": -1}, "polish_updates must be >= 0, got -1"),
         ({"settle_rounds": -2}, "settle_rounds must be >= 0, got -2"),
         ({"ema_decay": 1.0}, "ema_decay must be in [0, 1), got 1.0"),
+        ({"learning_rate_schedule": "step"}, "learning_rate_schedule must be one of ('constant', 'linear', 'cosine')"),
+        ({"learning_rate_decay_start": 1.0}, "learning_rate_decay_start must be in [0, 1), got 1.0"),
+        ({"learning_rate_final": -0.5}, "learning_rate_final must be in [0, 1], got -0.5"),
         ({"learning_rate": 0.0}, "learning_rate must be positive"),
     ],
 )

@@ -64,3 +64,20 @@ def test_creating_and_stepping_it_does_not_import_dynamo() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_the_learning_rate_schedules_on_hand_computed_steps() -> None:
+    from agent.optim import scheduled_learning_rate as rate
+
+    assert rate(0.01, 999, 1000) == 0.01  # constant
+    # linear from step 500 of 1000 down to a tenth: 0.01 until 500, 0.0055 at 750, 0.001 at 1000 and after
+    assert rate(0.01, 500, 1000, "linear", 0.5, 0.1) == pytest.approx(0.01)
+    assert rate(0.01, 250, 1000, "linear", 0.5, 0.1) == pytest.approx(0.01)
+    assert rate(0.01, 750, 1000, "linear", 0.5, 0.1) == pytest.approx(0.0055)
+    assert rate(0.01, 1000, 1000, "linear", 0.5, 0.1) == pytest.approx(0.001)
+    assert rate(0.01, 1300, 1000, "linear", 0.5, 0.1) == pytest.approx(0.001)
+    # cosine from the start to zero: half-way is half the rate, a quarter of the way 1 - (1 - cos(pi/4)) / 2
+    assert rate(0.02, 500, 1000, "cosine", 0.0, 0.0) == pytest.approx(0.01)
+    assert rate(0.02, 250, 1000, "cosine", 0.0, 0.0) == pytest.approx(0.02 * (1 + 2**-0.5) / 2)
+    with pytest.raises(ValueError, match="unknown learning rate schedule"):
+        rate(0.01, 0, 1000, "step")

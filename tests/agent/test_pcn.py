@@ -3,6 +3,7 @@ short ccdst-v0 run whose front is measured against the true one."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from agent.callbacks import Callback
 from agent.checkpoint import load_checkpoint
 from agent.config import PCNConfig, preset_config
 from agent.envs import CCDST_TRUE_HYPERVOLUME
@@ -520,4 +522,38 @@ def test_settling_the_front_delivers_more_of_it_and_the_checkpoint_keeps_it(tmp_
     assert [p["achieved_return"] for p in saved["points"]] == [p["achieved_return"] for p in wide.front_points]
     far.close()
     plain.close()
+    trainer.close()
+
+
+def test_a_decaying_learning_rate_is_stepped_with_and_logged_every_iteration() -> None:
+    seen: list[tuple[int, float, float]] = []
+
+    class Rates(Callback):
+        def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
+            seen.append((step, metrics["learning_rate"], trainer.optimizer.lr))
+
+    trainer = tiny_trainer(
+        steps=400,
+        learning_rate=0.01,
+        learning_rate_schedule="linear",
+        learning_rate_decay_start=0.0,
+        learning_rate_final=0.0,
+    )
+    trainer.callbacks.append(Rates())
+    steps_at_updates: list[int] = []
+    original = trainer.update
+
+    def update(polish: bool = False) -> float:
+        # the rate the updates run with is the schedule's at the step the iteration started
+        steps_at_updates.append(trainer.global_step)
+        assert trainer.optimizer.lr == pytest.approx(0.01 * (1 - trainer.global_step / 400))
+        return original(polish)
+
+    trainer.update = update  # type: ignore[method-assign]
+    trainer.train()
+    assert steps_at_updates and len(seen) >= 3
+    rates = [logged for _, logged, _ in seen]
+    assert all(a > b for a, b in itertools.pairwise(rates))  # falling every iteration
+    assert all(logged == used for _, logged, used in seen)
+    assert rates[0] < 0.01 and rates[-1] > 0.0
     trainer.close()
