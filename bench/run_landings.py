@@ -9,7 +9,10 @@ all evaluations, the kept evaluation (`keep_best`) and whether its front lands w
 utility, and the environment steps the evaluations took, charged to the budget where `keep_best`
 is on (an evaluation's cost is its logged step less the last iteration's before it). Runs are
 given in groups, `LABEL=FOLDER,FOLDER,...`; after the table each group's totals, and for the first
-two groups two-sided Fisher tests of the fronts landing and of the evaluations landing.
+two groups two-sided Fisher tests of the fronts landing and of the evaluations landing. With
+`--from-step S` the evaluation counts (landing, asked and landed) cover only the evaluations at step
+S or later, for variants that train as the preset does until S (a schedule that starts late); the
+kept evaluation and the charged steps stay the whole run's.
 
     .venv/bin/python bench/run_landings.py preset=DIR/base/s23,DIR/base/s24 samples=DIR/samp20/s23,DIR/samp20/s24
 """
@@ -42,7 +45,7 @@ class Run:
     steps: int
 
 
-def read_run(folder: Path) -> Run:
+def read_run(folder: Path, from_step: int = 0) -> Run:
     import numpy as np
 
     from agent.envs import REF_POINTS
@@ -65,22 +68,24 @@ def read_run(folder: Path) -> Run:
     lands: dict[int, bool] = {}
     counted = asked = landed = eval_steps = 0
     for front in fronts:
+        before = bisect.bisect_right(iteration_steps, front.step)  # the iterations at or before it
+        eval_steps += front.step - iteration_steps[before - 1] if before else 0
         achieved = np.array([p["achieved_return"] for p in front.points], dtype=np.float64).reshape(-1, len(ref))
         asking = np.array([p["desired_return"][0] > 0 for p in front.points], dtype=bool)
         landing = achieved[:, 0] > 0
         lands[front.step] = bool(landing.any())
+        if front.step < from_step:
+            continue
         counted += bool(np.any(landing & np.all(achieved > ref, axis=1)))
         asked += int(asking.sum())
         landed += int((asking & landing).sum())
-        before = bisect.bisect_right(iteration_steps, front.step)  # the iterations at or before it
-        eval_steps += front.step - iteration_steps[before - 1] if before else 0
     kept_step = int(kept[-1]) if kept else None
     chosen = kept_step if kept_step in lands else (fronts[-1].step if fronts else None)
     value = None if chosen is None else utility.get(chosen)
     return Run(
         name=folder.name,
-        evaluations=len(fronts),
-        landing_evaluations=sum(lands.values()),
+        evaluations=sum(step >= from_step for step in lands),
+        landing_evaluations=sum(hit for step, hit in lands.items() if step >= from_step),
         counted_evaluations=counted,
         asked=asked,
         landed=landed,
@@ -95,13 +100,16 @@ def read_run(folder: Path) -> Run:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("groups", nargs="+", help="LABEL=FOLDER,FOLDER,...")
+    parser.add_argument(
+        "--from-step", type=int, default=0, metavar="S", help="count only the evaluations at step S or later"
+    )
     args = parser.parse_args(argv)
     groups: list[tuple[str, list[Run]]] = []
     for spec in args.groups:
         label, sep, folders = spec.partition("=")
         if not sep or not folders:
             parser.error(f"{spec!r}: expected LABEL=FOLDER,FOLDER,...")
-        groups.append((label, [read_run(Path(f)) for f in folders.split(",") if f]))
+        groups.append((label, [read_run(Path(f), args.from_step) for f in folders.split(",") if f]))
 
     print(
         "| group | run | evaluations landing (inside the reference point) | landing commands landed | kept evaluation "

@@ -68,5 +68,19 @@ def test_counts_landing_evaluations_the_kept_front_and_the_evaluations_steps(
     assert "x: fronts landing 1 of 1, evaluations landing 2 (1 inside the reference point) of 2" in out
     assert "y: fronts landing 0 of 1, evaluations landing 1 (0 inside the reference point) of 2" in out
     assert "fronts landing: x 1 of 1, y 0 of 1, two-sided Fisher p = 1.000" in out
+    # from step 300 only the second evaluation counts; the kept one and the charged steps stay the run's
+    late = bench.read_run(tmp_path / "a", from_step=300)
+    assert (late.evaluations, late.landing_evaluations, late.counted_evaluations, late.asked, late.landed) == (
+        1,
+        1,
+        0,
+        0,
+        0,
+    )
+    assert (late.kept_step, late.kept_lands, late.eval_steps) == (230, True, 40)
+    assert bench.main(["--from-step", "300", f"x={tmp_path / 'a'}"]) == 0
+    assert (
+        "x: fronts landing 1 of 1, evaluations landing 1 (0 inside the reference point) of 1" in capsys.readouterr().out
+    )
     with pytest.raises(SystemExit, match="no run store"):
         bench.read_run(tmp_path / "missing")
