@@ -358,12 +358,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "min_exploration_ratio": 0.05,
         "sample_by": "step",  # a 400-step landing weighs eight times a 50-step crash
         "front_fraction": 0.25,  # fit the front's episodes closely (tuned on seeds 10-12 at 100k steps)
-        "eval_every": 20_000,
+        # A landing is one evaluation's outcome (a greedy front lands at 6-9% of evaluations, none before
+        # 150k): evaluate every 10k steps, twice the snapshots of the network to find one in, and keep the
+        # best. On 30 fresh seeds (13-42) 26 trained fronts land against 13 every 20k steps, for 11-12% of
+        # the budget spent evaluating against 6% (docs/results.md, "Evaluating twice as often"). Asking 20
+        # sampled commands at every evaluation instead (eval_command_samples), the same network asked more,
+        # was level with the preset on held-out seeds: not adopted ("Asking more at every evaluation").
+        "eval_every": 10_000,
         "eval_max_points": 20,
-        # A landing is one evaluation's outcome (1-3 of a run's 15 evaluations hold one): keep the best.
-        # Asking 20 sampled commands at every evaluation as well (eval_command_samples) landed 9 of the
-        # 10 seeds it was chosen on and was level on 10 held-out ones: not adopted (docs/results.md,
-        # "Asking more at every evaluation").
         "keep_best": True,
         # A categorical over 21 bins per engine, the executed and stored actions quantised to the bins:
         # every buffer episode is then one the greedy policy can repeat exactly, as with discrete actions,
@@ -427,10 +429,15 @@ PRESETS: dict[str, dict[str, Any]] = {
 # The stochastic originals train with the same settings as their deterministic variants, except that the
 # mountain car keeps its last evaluation: with a random start an evaluation is one draw, and the best of
 # several draws is an optimistic one. Neither settles its front: a settled command would be one lucky draw.
+# For the same reason the stochastic lander evaluates every 20k steps, not twice as often: more one-draw
+# evaluations to keep the best of would pick a luckier draw, not a better policy.
 PRESETS["mo-lunar-lander-continuous-v3"] = {
-    name: value
-    for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
-    if name not in ("settle_rounds", "settle_horizons")
+    **{
+        name: value
+        for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
+        if name not in ("settle_rounds", "settle_horizons")
+    },
+    "eval_every": 20_000,
 }
 PRESETS["mo-mountaincarcontinuous-v0"] = {
     name: value

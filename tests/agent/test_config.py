@@ -52,12 +52,13 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
     settling = {env_id for env_id in PRESETS if preset_config(env_id).settle_rounds}
     assert settling == {"mo-lunar-lander-continuous-deterministic-v0", "mo-mountaincarcontinuous-deterministic-v0"}
     assert settling <= set(DETERMINISTIC_ENV_IDS)
-    # the stochastic lander shares everything else with its deterministic variant (the stochastic mountain
-    # car does not keep its best evaluation either)
+    # the stochastic lander shares everything else with its deterministic variant but the evaluation cadence
+    # (the stochastic mountain car does not keep its best evaluation either)
     stochastic = preset_config("mo-lunar-lander-continuous-v3").to_dict()
     deterministic = preset_config("mo-lunar-lander-continuous-deterministic-v0").to_dict()
     differing = {k for k in stochastic if stochastic[k] != deterministic[k]}
-    assert differing == {"env_id", "settle_rounds", "settle_horizons"}
+    assert differing == {"env_id", "settle_rounds", "settle_horizons", "eval_every"}
+    assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
 
 

@@ -298,12 +298,12 @@ def bundled(server: Server, name: str) -> str:
 def test_lander_bounds_narrow_the_front_propose_a_point_and_count_how_often_they_hold(
     page: Any, server: Server
 ) -> None:
-    """The bundled lander (the tiny one never lands): "must land, main engine fuel at least -50"."""
+    """The bundled lander (the tiny one never lands): "must land, main engine fuel at least -75"."""
     lander = bundled(server, "lunar-lander")
     checkpoint = load_checkpoint(server.checkpoints_dir / lander)
     points = checkpoint.front.points
     achieved = np.array([p.achieved_return for p in points])
-    bounds = {0: 1.0, 2: -50.0}
+    bounds = {0: 1.0, 2: -75.0}
     open_explore(page, f"?checkpoint={lander}")
     page.select_option("#speed", "max")
     page.uncheck("#video")  # frames say nothing here and cost the lander its render
@@ -320,7 +320,7 @@ def test_lander_bounds_narrow_the_front_propose_a_point_and_count_how_often_they
     parallel = page.evaluate(
         "() => document.getElementById('front-parallel').data[0].dimensions.map((d) => d.constraintrange ?? null)"
     )
-    assert parallel[0][0] == 1.0 and parallel[2][0] == -50.0 and parallel[1] is None
+    assert parallel[0][0] == 1.0 and parallel[2][0] == -75.0 and parallel[1] is None
     page.click("#bounds-button")
     shown = result(page)
     ranges = achieved.max(axis=0) - achieved.min(axis=0)
@@ -352,7 +352,7 @@ def test_lander_bounds_narrow_the_front_propose_a_point_and_count_how_often_they
     assert page.locator("#bounds-reliability").get_attribute("data-held") == str(counted)
     # The bounds are in the share link (test_the_map_and_bounds_from_a_link_on_a_phone loads one back).
     params = parse_qs(urlsplit(page.url).query)
-    assert params["at_least"] == ["1,,-50,"] and params["at_most"] == [",,,"]
+    assert params["at_least"] == ["1,,-75,"] and params["at_most"] == [",,,"]
 
 
 def test_a_lander_map_holds_two_objectives_at_a_front_point(page: Any, server: Server) -> None:
