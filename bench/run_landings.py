@@ -71,11 +71,11 @@ def read_run(folder: Path, from_step: int = 0) -> Run:
         before = bisect.bisect_right(iteration_steps, front.step)  # the iterations at or before it
         eval_steps += front.step - iteration_steps[before - 1] if before else 0
         achieved = np.array([p["achieved_return"] for p in front.points], dtype=np.float64).reshape(-1, len(ref))
-        asking = np.array([p["desired_return"][0] > 0 for p in front.points], dtype=bool)
         landing = achieved[:, 0] > 0
         lands[front.step] = bool(landing.any())
         if front.step < from_step:
             continue
+        asking = np.array([p["desired_return"][0] > 0 for p in front.points], dtype=bool)
         counted += bool(np.any(landing & np.all(achieved > ref, axis=1)))
         asked += int(asking.sum())
         landed += int((asking & landing).sum())
