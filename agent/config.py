@@ -161,6 +161,12 @@ class PCNConfig:
 
     eval_every: int = 5_000
     """Environment steps between evaluations of the learned front (0: only at the end)."""
+    eval_every_late: int = 0
+    """Environment steps between evaluations from `eval_late_start` of the budget on (0: `eval_every`
+    throughout). With `keep_best`, a denser cadence late in training gives it more networks to keep
+    where the lander's landings appear, without paying for early evaluations that rarely win."""
+    eval_late_start: float = 0.5
+    """Share of `total_timesteps` from which `eval_every_late` applies."""
     eval_max_points: int = 30
     """Most commands (non-dominated buffer returns) evaluated per evaluation."""
     keep_best: bool = False
@@ -253,6 +259,12 @@ class PCNConfig:
             raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.learning_rate <= 0:
             raise ValueError("learning_rate must be positive")
+        if self.eval_every < 0 or self.eval_every_late < 0:
+            raise ValueError(
+                f"eval_every and eval_every_late must be >= 0, got {self.eval_every} and {self.eval_every_late}"
+            )
+        if not 0.0 <= self.eval_late_start <= 1.0:
+            raise ValueError(f"eval_late_start must be in [0, 1], got {self.eval_late_start}")
         if not 0.0 <= self.learning_rate_decay_start < 1.0:
             raise ValueError(f"learning_rate_decay_start must be in [0, 1), got {self.learning_rate_decay_start}")
         if not 0.0 <= self.learning_rate_final <= 1.0:

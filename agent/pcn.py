@@ -72,6 +72,18 @@ def choose_kept(snapshots: list[_Snapshot]) -> _Snapshot:
     return max(eligible, key=key)
 
 
+def next_evaluation(due: float, every: int, late_every: int = 0, late_from: float = math.inf) -> float:
+    """The environment step at which the evaluation after the one due at `due` falls due (`due` 0:
+    the first one; `math.inf`: none). Evaluations come every `every` steps (0: none) and, when
+    `late_every` is set, every `late_every` steps from step `late_from` on, the first of them at
+    `late_from` itself. Like the training loop, the steps count from the due step, not from the
+    step at which the evaluation ran, so a late evaluation does not shift the ones after it."""
+    if late_every > 0 and due >= late_from:
+        return due + late_every
+    step = due + every if every > 0 else math.inf
+    return min(step, late_from) if late_every > 0 else step
+
+
 @dataclass
 class TrainResult:
     steps: int
@@ -512,7 +524,9 @@ class PCNTrainer:
                 self.collect(min(self.num_envs, config.num_er_episodes - start), commands=None)
             if config.normalize_observations:
                 self._fix_observation_statistics()
-            next_eval = config.eval_every if config.eval_every > 0 else math.inf
+            late_from = config.eval_late_start * config.total_timesteps
+            schedule = (config.eval_every, config.eval_every_late, late_from)
+            next_eval = next_evaluation(0, *schedule)
             while self.global_step < config.total_timesteps and not self.stop_requested:
                 iteration_start = time.perf_counter()
                 steps_before = self.global_step
@@ -526,7 +540,7 @@ class PCNTrainer:
                     callback.on_iteration(self.global_step, metrics)
                 if self.global_step >= next_eval:
                     self._evaluate_and_report()
-                    next_eval += config.eval_every
+                    next_eval = next_evaluation(next_eval, *schedule)
             status = "stopped" if self.stop_requested else "finished"
             if self.last_eval_step != self.global_step:  # the last iteration may have just evaluated
                 self._evaluate_and_report()

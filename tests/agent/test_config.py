@@ -37,6 +37,8 @@ def test_every_preset_is_a_valid_config(env_id: str) -> None:
         ({"learning_rate_decay_start": 1.0}, "learning_rate_decay_start must be in [0, 1), got 1.0"),
         ({"learning_rate_final": -0.5}, "learning_rate_final must be in [0, 1], got -0.5"),
         ({"learning_rate": 0.0}, "learning_rate must be positive"),
+        ({"eval_every_late": -1}, "eval_every and eval_every_late must be >= 0, got 5000 and -1"),
+        ({"eval_late_start": 1.5}, "eval_late_start must be in [0, 1], got 1.5"),
     ],
 )
 def test_validate_rejects_with_the_field_named(changes: dict[str, Any], message: str) -> None:

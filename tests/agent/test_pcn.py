@@ -263,6 +263,55 @@ def test_short_ccdst_run_reaches_most_of_the_true_hypervolume() -> None:
         assert len(point["achieved_return"]) == 2
 
 
+def test_next_evaluation_follows_the_early_then_the_late_cadence() -> None:
+    from agent.pcn import next_evaluation
+
+    assert next_evaluation(0, 10_000) == 10_000 and next_evaluation(30_000, 10_000) == 40_000
+    assert next_evaluation(0, 0) == math.inf  # only at the end
+    # every 10k until 150k, every 5k from 150k on; the first late one falls at 150k itself
+    schedule = (10_000, 5_000, 150_000)
+    dues = [next_evaluation(0, *schedule)]
+    while dues[-1] < 170_000:
+        dues.append(next_evaluation(dues[-1], *schedule))
+    assert dues == [10_000 * k for k in range(1, 16)] + [155_000, 160_000, 165_000, 170_000]
+    # a late start between two early ones is due itself
+    assert next_evaluation(140_000, 10_000, 2_500, 145_000) == 145_000
+    assert next_evaluation(145_000, 10_000, 2_500, 145_000) == 147_500
+    # late only: nothing before the late start
+    assert next_evaluation(0, 0, 1_000, 5_000) == 5_000 and next_evaluation(5_000, 0, 1_000, 5_000) == 6_000
+    # late from the start
+    assert next_evaluation(0, 10_000, 3_000, 0.0) == 3_000
+
+
+def test_training_evaluates_on_the_late_cadence_after_its_start() -> None:
+    evaluated: list[int] = []
+    iterations: list[int] = []
+
+    class Record(Callback):
+        def on_iteration(self, step: int, metrics: dict[str, float]) -> None:
+            iterations.append(step)
+
+        def on_evaluation(self, step: int, metrics: dict, points: list) -> None:
+            evaluated.append(iterations[-1])  # the step of the iteration it followed
+
+    # keep_best (the preset's) charges evaluations to the budget; the iterations' steps include them
+    config = {"eval_every": 300, "eval_every_late": 100, "eval_late_start": 0.6, "keep_best": True}
+    PCNTrainer(tiny_trainer(1_500, seed=0, **config).config, [Record()]).train()
+    # the loop evaluates after the first iteration that reaches each due step, due steps written out
+    dues = iter([300, 600, 900, 1_000, 1_100, 1_200, 1_300, 1_400, 1_500, 1_600, 1_700])
+    expected, due = [], next(dues)
+    for step in iterations:
+        if step >= due:
+            expected.append(step)
+            due = next(dues)
+    if expected[-1] != iterations[-1]:
+        expected.append(iterations[-1])  # and once at the end
+    assert evaluated == expected
+    assert len(evaluated) >= 8  # 300, 600, then about every 100 steps from 900
+    early = [s for s in evaluated if s < 900]
+    assert len(early) == 2 and early[0] >= 300 and early[1] >= 600
+
+
 def keep_best_config(**overrides: object) -> PCNConfig:
     """The keep_best tests' CCDST run: 1,500 steps of seed 1 evaluated every 150, with the regression
     head (their figures were measured with it)."""
