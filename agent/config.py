@@ -164,7 +164,8 @@ class PCNConfig:
     eval_every_late: int = 0
     """Environment steps between evaluations from `eval_late_start` of the budget on (0: `eval_every`
     throughout). With `keep_best`, a denser cadence late in training gives it more networks to keep
-    where the lander's landings appear, without paying for early evaluations that rarely win."""
+    where the lander's landings appear, without paying for early evaluations that rarely win (on the
+    lander, every 5,000 from half the budget found no more landing runs: docs/results.md)."""
     eval_late_start: float = 0.5
     """Share of `total_timesteps` from which `eval_every_late` applies."""
     eval_max_points: int = 30
