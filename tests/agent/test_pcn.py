@@ -296,7 +296,9 @@ def test_training_evaluates_on_the_late_cadence_after_its_start() -> None:
 
     # keep_best (the preset's) charges evaluations to the budget; the iterations' steps include them
     config = {"eval_every": 300, "eval_every_late": 100, "eval_late_start": 0.6, "keep_best": True}
-    PCNTrainer(tiny_trainer(1_500, seed=0, **config).config, [Record()]).train()
+    trainer = tiny_trainer(1_500, seed=0, **config)
+    trainer.callbacks.append(Record())
+    trainer.train()
     # the loop evaluates after the first iteration that reaches each due step, due steps written out
     dues = iter([300, 600, 900, 1_000, 1_100, 1_200, 1_300, 1_400, 1_500, 1_600, 1_700])
     expected, due = [], next(dues)
