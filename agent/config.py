@@ -365,6 +365,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         # landings into the buffer, which Gaussian and pink noise did not (docs/results.md, runs A-F).
         "noise_strategy": "mix",
         "noise_start": 1.0,
+        # The mix's uniform draw held 16 steps: an exploring episode is a few dozen steady pushes, which the
+        # network repeats, rather than hundreds of jitters. Forty seeds (0-9, 13-42): landing commands
+        # repeated 21% against 3.3%, 118 landings on the settled fronts against 66, median settled expected
+        # utility 76.35 against 73.2, landing runs 37 against 35 (docs/results.md, "Holding the mix's draw").
+        "noise_hold": 16,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
         "exploration_cutoff": 300_000,
@@ -443,12 +448,14 @@ PRESETS: dict[str, dict[str, Any]] = {
 # mountain car keeps its last evaluation: with a random start an evaluation is one draw, and the best of
 # several draws is an optimistic one. Neither settles its front: a settled command would be one lucky draw.
 # For the same reason the stochastic lander evaluates every 20k steps, not twice as often: more one-draw
-# evaluations to keep the best of would pick a luckier draw, not a better policy.
+# evaluations to keep the best of would pick a luckier draw, not a better policy. Its mix draws afresh every
+# step, as before: the held draw was measured on the deterministic lander only, where its gain is the
+# network repeating a landing episode exactly, which a random start does not allow.
 PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
         for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
-        if name not in ("settle_rounds", "settle_horizons")
+        if name not in ("settle_rounds", "settle_horizons", "noise_hold")
     },
     "eval_every": 20_000,
 }
@@ -511,9 +518,15 @@ PRESETS["mo-swimmer-v5"] = {
 
 
 def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
-    """The preset for `env_id` (defaults where there is none), with `overrides` applied on top."""
+    """The preset for `env_id` (defaults where there is none), with `overrides` applied on top.
+
+    A preset's `noise_hold` belongs to its mix strategy: overriding `noise_strategy` with another one
+    (and not `noise_hold` too) starts that strategy without the hold, which applies to the mix only."""
     values: dict[str, Any] = {"env_id": env_id, **PRESETS.get(env_id, {})}
-    values.update({k: v for k, v in overrides.items() if v is not None})
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if given.get("noise_strategy", "mix") != "mix" and "noise_hold" not in given:
+        values.pop("noise_hold", None)
+    values.update(given)
     config = PCNConfig.from_dict(values)
     config.validate()
     return config

@@ -48,6 +48,21 @@ def test_validate_rejects_with_the_field_named(changes: dict[str, Any], message:
     assert message in str(error.value)
 
 
+def test_a_presets_held_draw_goes_with_its_mix_when_another_strategy_is_chosen() -> None:
+    lander = "mo-lunar-lander-continuous-deterministic-v0"
+    assert preset_config(lander).noise_hold == 16
+    assert preset_config(lander, noise_strategy="mix").noise_hold == 16
+    assert preset_config(lander, noise_hold=4).noise_hold == 4
+    for strategy in ("gaussian", "pink", "epsilon"):
+        config = preset_config(lander, noise_strategy=strategy)
+        assert (config.noise_strategy, config.noise_hold) == (strategy, 1)
+    # asked for both, the hold and a strategy it does not apply to, it is refused as before
+    with pytest.raises(ValueError, match="noise_hold applies to the mix strategy only, not 'pink'"):
+        preset_config(lander, noise_strategy="pink", noise_hold=16)
+    # the thesis grid's static Gaussian noise on the lander preset
+    assert preset_config(lander, noise_strategy="gaussian", noise_start=0.1).noise_hold == 1
+
+
 def test_only_deterministic_presets_settle_their_fronts() -> None:
     from agent.reliability import DETERMINISTIC_ENV_IDS
 
@@ -55,12 +70,14 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
     assert settling == {"mo-lunar-lander-continuous-deterministic-v0", "mo-mountaincarcontinuous-deterministic-v0"}
     assert settling <= set(DETERMINISTIC_ENV_IDS)
     # the stochastic lander shares everything else with its deterministic variant but the evaluation cadence
-    # (the stochastic mountain car does not keep its best evaluation either)
+    # and the held draw (the stochastic mountain car does not keep its best evaluation either)
     stochastic = preset_config("mo-lunar-lander-continuous-v3").to_dict()
     deterministic = preset_config("mo-lunar-lander-continuous-deterministic-v0").to_dict()
     differing = {k for k in stochastic if stochastic[k] != deterministic[k]}
-    assert differing == {"env_id", "settle_rounds", "settle_horizons", "eval_every"}
+    assert differing == {"env_id", "settle_rounds", "settle_horizons", "eval_every", "noise_hold"}
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
+    assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
+    preset_config("mo-lunar-lander-continuous-deterministic-v0").validate()
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
 
 
