@@ -449,8 +449,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 # several draws is an optimistic one. Neither settles its front: a settled command would be one lucky draw.
 # For the same reason the stochastic lander evaluates every 20k steps, not twice as often: more one-draw
 # evaluations to keep the best of would pick a luckier draw, not a better policy. Its mix draws afresh every
-# step, as before: the held draw was measured on the deterministic lander only, where its gain is the
-# network repeating a landing episode exactly, which a random start does not allow.
+# step, as before: the held draw's gain on the deterministic lander is the network repeating a landing
+# episode exactly, which a random start does not allow, and here (seeds 0-4 at 300k) neither lands
+# (docs/results.md, "The stochastic lander").
 PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
