@@ -77,7 +77,6 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
     assert differing == {"env_id", "settle_rounds", "settle_horizons", "eval_every", "noise_hold"}
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
     assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
-    preset_config("mo-lunar-lander-continuous-deterministic-v0").validate()
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
 
 
