@@ -11,12 +11,13 @@ import ast
 import dataclasses
 import functools
 import inspect
+import math
 import textwrap
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_origin
 
-NoiseStrategy = Literal["none", "mix", "uniform", "gaussian", "epsilon", "pink"]
+NoiseStrategy = Literal["none", "mix", "feedback", "uniform", "gaussian", "epsilon", "pink"]
 NOISE_STRATEGIES: tuple[str, ...] = get_args(NoiseStrategy)
 SampleBy = Literal["episode", "step"]
 WarmupNoise = Literal["uniform", "pink"]
@@ -136,8 +137,9 @@ class PCNConfig:
     """Adam weight decay."""
 
     noise_strategy: NoiseStrategy = "gaussian"
-    """Exploration noise: none, mix (convex mix with uniform), uniform (additive), gaussian (additive),
-    epsilon (random action per dimension with probability = ratio) or pink (temporally correlated)."""
+    """Exploration noise: none, mix (convex mix with uniform), feedback (convex mix with a random
+    state-feedback policy drawn per episode), uniform (additive), gaussian (additive), epsilon (random
+    action per dimension with probability = ratio) or pink (temporally correlated)."""
     noise_start: float = 0.1
     """Noise ratio at step 0, in units of half the action range."""
     exploration_cutoff: int = 0
@@ -154,7 +156,14 @@ class PCNConfig:
     noise_hold: int = 1
     """Steps of an episode for which the mix strategy holds its uniform draw (1: a fresh draw every
     step, the thesis's). Held draws push one way for a while instead of jittering around the
-    policy's action."""
+    policy's action. With the feedback strategy, steps between new random feedback policies (1: one
+    policy for the whole episode)."""
+    feedback_gain: float = 2.0
+    """Scale of the feedback strategy's random gains: each entry of K is N(0, gain^2 / (d + 1)) for d
+    observation dimensions, so for observations of unit scale tanh(K [s; 1]) spans the action range."""
+    feedback_share: float = 0.0
+    """Share of the mix strategy's episodes that mix with a random feedback policy (the feedback
+    strategy's) instead of the uniform draw, chosen per episode (0: none, the thesis's mix)."""
     random_episodes_noise: WarmupNoise = "uniform"
     """Actions of the warm-up episodes: uniform (independent uniform actions) or pink (coloured noise
     across the whole action range), which explores much further in sparse tasks."""
@@ -237,8 +246,14 @@ class PCNConfig:
             raise ValueError("gamma must be in [0, 1]")
         if self.noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1, got {self.noise_hold}")
-        if self.noise_hold > 1 and self.noise_strategy != "mix":
-            raise ValueError(f"noise_hold applies to the mix strategy only, not {self.noise_strategy!r}")
+        if not (math.isfinite(self.feedback_gain) and self.feedback_gain > 0):
+            raise ValueError(f"feedback_gain must be a positive number, got {self.feedback_gain}")
+        if not 0.0 <= self.feedback_share <= 1.0:
+            raise ValueError(f"feedback_share must be in [0, 1], got {self.feedback_share}")
+        if self.feedback_share > 0 and self.noise_strategy != "mix":
+            raise ValueError(f"feedback_share applies to the mix strategy only, not {self.noise_strategy!r}")
+        if self.noise_hold > 1 and self.noise_strategy not in ("mix", "feedback"):
+            raise ValueError(f"noise_hold applies to the mix and feedback strategies only, not {self.noise_strategy!r}")
         if self.polish_updates < 0:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
         if self.settle_rounds < 0:

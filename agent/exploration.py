@@ -10,6 +10,12 @@ Strategies (appendix A.2 and one addition):
 
 - ``mix``: convex mix with a uniform action, ``(1 - r) * a + r * u``, u uniform in the bounds
   (drawn afresh every step, or with ``hold`` > 1 held for that many steps of an episode);
+- ``feedback``: convex mix with a random state-feedback policy drawn per episode,
+  ``(1 - r) * a + r * rho(s)``, ``rho(s) = center + h * tanh(K [s; 1])`` with K's entries
+  ``N(0, gain^2 / (d + 1))`` for d observation dimensions: the exploring part of an episode is a
+  smooth function of the state, a closed-loop controller, instead of a sequence indexed by time
+  (in the spirit of state-dependent exploration, Raffin et al., "Smooth exploration for robotic
+  reinforcement learning", CoRL 2021);
 - ``uniform``: additive uniform, ``a + r * h * U(-1, 1)``;
 - ``gaussian``: additive Gaussian, ``a + r * h * N(0, 1)``;
 - ``epsilon``: each dimension replaced by a uniform value with probability r;
@@ -65,6 +71,8 @@ class Exploration:
         beta: float = 1.0,
         coloured_warmup: bool = False,
         hold: int = 1,
+        feedback_gain: float = 2.0,
+        feedback_share: float = 0.0,
     ) -> None:
         self.strategy = strategy
         self.low = np.asarray(low, dtype=np.float32)
@@ -82,11 +90,20 @@ class Exploration:
         # the mix's held uniform draw per environment and the episode step it was drawn at (-1: none yet)
         self._held = np.zeros((num_envs, self.dims), np.float32)
         self._held_at = np.full(num_envs, -1, np.int64)
+        # the feedback strategy's gain matrix per environment, drawn at an episode's first step
+        self.feedback_gain = float(feedback_gain)
+        self._feedback: list[np.ndarray | None] = [None] * num_envs
+        # the mix's episodes that mix with a feedback policy instead of the uniform draw (drawn per episode)
+        self.feedback_share = float(feedback_share)
+        self._mix_feedback = np.zeros(num_envs, dtype=bool)
 
     def start_episode(self, env_index: int) -> None:
         """A new episode in environment `env_index`: draw its coloured sequence where one is used, and
         forget its held uniform draw."""
         self._held_at[env_index] = -1
+        self._feedback[env_index] = None
+        if self.strategy == "mix" and self.feedback_share > 0.0:
+            self._mix_feedback[env_index] = self.rng.random() < self.feedback_share
         if self.uses_coloured:
             self._coloured[env_index] = coloured_noise(self.beta, self.episode_length, self.dims, self.rng)
 
@@ -112,18 +129,61 @@ class Exploration:
             self._held_at[env_indices[redraw]] = timesteps[redraw]
         return self._held[env_indices]
 
-    def perturb(
-        self, actions: np.ndarray, ratio: float, env_indices: np.ndarray, timesteps: np.ndarray, clip: bool = True
+    def feedback_actions(
+        self, env_indices: np.ndarray, observations: np.ndarray, timesteps: np.ndarray | None = None
     ) -> np.ndarray:
-        """Noisy copies of `actions` (rows belong to `env_indices` at their `timesteps`), clipped to
-        the bounds unless `clip` is False."""
+        """Each row's action under its environment's random feedback policy for this episode (its gain
+        matrix drawn at first use after `start_episode`, in row order; the feedback strategy with
+        `hold` > 1 draws a new one every `hold` steps of the episode)."""
+        observations = np.asarray(observations, dtype=np.float32).reshape(len(env_indices), -1)
+        features = np.concatenate([observations, np.ones((observations.shape[0], 1), np.float32)], axis=1)
+        scale = self.feedback_gain / np.sqrt(features.shape[1])
+        redraw_every = self.hold if self.strategy == "feedback" and timesteps is not None else 0
+        steps = np.zeros(len(env_indices), np.int64) if timesteps is None else np.asarray(timesteps, np.int64)
+        gains = []
+        for row, i in enumerate(np.asarray(env_indices, dtype=np.int64).tolist()):
+            gain = self._feedback[i]
+            stale = redraw_every > 1 and int(steps[row]) - int(self._held_at[i]) >= redraw_every
+            if gain is None or stale or gain.shape[1] != features.shape[1]:
+                if redraw_every > 1:
+                    self._held_at[i] = int(steps[row])
+                gain = self._feedback[i] = (scale * self.rng.standard_normal((self.dims, features.shape[1]))).astype(
+                    np.float32
+                )
+            gains.append(gain)
+        pre = np.einsum("nij,nj->ni", np.stack(gains), features)
+        return (self.center + self.half_range * np.tanh(pre)).astype(np.float32)
+
+    def perturb(
+        self,
+        actions: np.ndarray,
+        ratio: float,
+        env_indices: np.ndarray,
+        timesteps: np.ndarray,
+        clip: bool = True,
+        observations: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Noisy copies of `actions` (rows belong to `env_indices` at their `timesteps`, in
+        `observations`, which the feedback strategy needs), clipped to the bounds unless `clip` is
+        False."""
         actions = np.asarray(actions, dtype=np.float32)
         n = actions.shape[0]
         if self.strategy == "none" or ratio <= 0.0:
             noisy = actions
         elif self.strategy == "mix":
             uniform = self.uniform_actions(n) if self.hold == 1 else self.held_uniform_actions(env_indices, timesteps)
+            if self.feedback_share > 0.0:
+                rows = self._mix_feedback[np.asarray(env_indices, dtype=np.int64)]
+                if rows.any():
+                    if observations is None:
+                        raise ValueError("the mix with feedback episodes needs the observations")
+                    uniform = uniform.copy()
+                    uniform[rows] = self.feedback_actions(np.asarray(env_indices)[rows], np.asarray(observations)[rows])
             noisy = (1.0 - ratio) * actions + ratio * uniform
+        elif self.strategy == "feedback":
+            if observations is None:
+                raise ValueError("the feedback strategy needs the observations")
+            noisy = (1.0 - ratio) * actions + ratio * self.feedback_actions(env_indices, observations, timesteps)
         elif self.strategy == "uniform":
             noisy = actions + ratio * self.half_range * self.rng.uniform(-1.0, 1.0, actions.shape)
         elif self.strategy == "gaussian":

@@ -221,6 +221,8 @@ class PCNTrainer:
                 config.noise_beta,
                 coloured_warmup=config.random_episodes_noise == "pink",
                 hold=config.noise_hold,
+                feedback_gain=config.feedback_gain,
+                feedback_share=config.feedback_share,
             )
         else:
             self.exploration = None
@@ -338,7 +340,9 @@ class PCNTrainer:
         # for every row and discarded for those).
         greedy = env_indices < self.config.greedy_episodes
         if self.exploration is not None:
-            noisy = self.exploration.perturb(out, ratio, env_indices, timesteps, clip=self.config.clip_targets)
+            noisy = self.exploration.perturb(
+                out, ratio, env_indices, timesteps, clip=self.config.clip_targets, observations=observations
+            )
             if greedy.any():
                 plain = out[greedy]
                 if self.config.clip_targets and self.action_low is not None:

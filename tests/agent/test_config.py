@@ -57,7 +57,7 @@ def test_a_presets_held_draw_goes_with_its_mix_when_another_strategy_is_chosen()
         config = preset_config(lander, noise_strategy=strategy)
         assert (config.noise_strategy, config.noise_hold) == (strategy, 1)
     # asked for both, the hold and a strategy it does not apply to, it is refused as before
-    with pytest.raises(ValueError, match="noise_hold applies to the mix strategy only, not 'pink'"):
+    with pytest.raises(ValueError, match="noise_hold applies to the mix and feedback strategies only, not 'pink'"):
         preset_config(lander, noise_strategy="pink", noise_hold=16)
     # the thesis grid's static Gaussian noise on the lander preset
     assert preset_config(lander, noise_strategy="gaussian", noise_start=0.1).noise_hold == 1
@@ -89,7 +89,11 @@ def test_the_defaults_and_the_edges_of_each_range_are_valid() -> None:
 
 def test_choice_fields_are_literals_and_every_field_is_documented() -> None:
     choices = literal_choices()
-    assert choices["noise_strategy"] == NOISE_STRATEGIES == ("none", "mix", "uniform", "gaussian", "epsilon", "pink")
+    assert (
+        choices["noise_strategy"]
+        == NOISE_STRATEGIES
+        == ("none", "mix", "feedback", "uniform", "gaussian", "epsilon", "pink")
+    )
     assert choices["sample_by"] == ("episode", "step") and choices["random_episodes_noise"] == ("uniform", "pink")
     docs = field_docs()
     assert set(docs) == set(PCNConfig.__dataclass_fields__)

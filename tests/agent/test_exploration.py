@@ -24,13 +24,16 @@ def test_decay_schedule_values() -> None:
     assert noise_ratio(10_000, 0.3, 0, 0.0) == pytest.approx(0.3)  # cutoff 0: constant
 
 
-@pytest.mark.parametrize("strategy", ["mix", "uniform", "gaussian", "epsilon", "pink"])
+@pytest.mark.parametrize("strategy", ["mix", "feedback", "uniform", "gaussian", "epsilon", "pink"])
 def test_noise_shape_clipping_and_per_dimension(strategy: str) -> None:
     exploration = make(strategy)
     for i in range(3):
         exploration.start_episode(i)
     greedy = np.tile([[0.9, 3.9]], (3, 1)).astype(np.float32)
-    samples = np.stack([exploration.perturb(greedy, 1.0, np.arange(3), np.full(3, t)) for t in range(100)])
+    states = np.random.default_rng(1).normal(size=(100, 3, 5)).astype(np.float32)  # only feedback reads them
+    samples = np.stack(
+        [exploration.perturb(greedy, 1.0, np.arange(3), np.full(3, t), observations=states[t]) for t in range(100)]
+    )
     assert samples.shape == (100, 3, 2) and samples.dtype == np.float32
     assert np.all(samples >= LOW) and np.all(samples <= HIGH)
     # noise moved the actions, and each dimension got its own draw
@@ -130,6 +133,109 @@ def test_noise_hold_is_validated() -> None:
 
     with pytest.raises(ValueError, match="noise_hold must be >= 1"):
         PCNConfig(noise_hold=0, noise_strategy="mix").validate()
-    with pytest.raises(ValueError, match="mix strategy only"):
+    with pytest.raises(ValueError, match="mix and feedback strategies only"):
         PCNConfig(noise_hold=4, noise_strategy="gaussian").validate()
     PCNConfig(noise_hold=4, noise_strategy="mix").validate()
+
+
+def test_feedback_is_a_random_state_feedback_policy_per_episode() -> None:
+    exploration = Exploration(
+        "feedback", LOW, HIGH, np.random.default_rng(0), num_envs=2, episode_length=200, feedback_gain=1.5
+    )
+    envs = np.arange(2)
+    for i in range(2):
+        exploration.start_episode(i)
+    greedy = np.zeros((2, 2), np.float32)
+    states = np.array([[0.3, -0.2, 1.0], [0.3, -0.2, 1.0]], np.float32)
+    first = exploration.perturb(greedy, 1.0, envs, np.zeros(2, int), observations=states)
+    # ratio 1: center + half_range * tanh(K [s; 1]), K drawn once per episode with N(0, gain^2 / (d + 1))
+    gains = [exploration._feedback[i] for i in range(2)]
+    assert all(k is not None and k.shape == (2, 4) for k in gains)
+    center, half = (HIGH + LOW) / 2, (HIGH - LOW) / 2
+    features = np.array([0.3, -0.2, 1.0, 1.0], np.float32)
+    for i in range(2):
+        np.testing.assert_allclose(first[i], center + half * np.tanh(gains[i] @ features), rtol=1e-5)
+    assert np.all(first[0] != first[1])  # each environment has its own policy
+    # a function of the state, not of time: the same state 50 steps later gets the same action,
+    # another state another one
+    later = exploration.perturb(greedy, 1.0, envs, np.full(2, 50), observations=states)
+    np.testing.assert_array_equal(later, first)
+    moved = exploration.perturb(greedy, 1.0, envs, np.full(2, 51), observations=states + 0.5)
+    assert np.all(moved != first)
+    # mixed with ratio r: (1 - r) a + r rho(s), clipped to the bounds
+    actions = np.full((2, 2), 0.5, np.float32)
+    mixed = exploration.perturb(actions, 0.25, envs, np.full(2, 52), observations=states)
+    np.testing.assert_allclose(mixed, np.clip(0.75 * 0.5 + 0.25 * first, LOW, HIGH), rtol=1e-6)
+    # a new episode draws a new policy
+    exploration.start_episode(0)
+    assert exploration._feedback[0] is None
+    fresh = exploration.perturb(greedy, 1.0, envs[:1], np.zeros(1, int), observations=states[:1])
+    assert np.all(fresh[0] != first[0])
+    with pytest.raises(ValueError, match="needs the observations"):
+        exploration.perturb(greedy, 1.0, envs, np.zeros(2, int))
+
+
+def test_feedback_gain_scales_the_draw_and_is_validated() -> None:
+    from agent.config import PCNConfig
+
+    rng_small, rng_large = np.random.default_rng(3), np.random.default_rng(3)
+    small = Exploration("feedback", LOW, HIGH, rng_small, 1, 200, feedback_gain=0.5)
+    large = Exploration("feedback", LOW, HIGH, rng_large, 1, 200, feedback_gain=2.0)
+    state = np.ones((1, 3), np.float32)
+    small.perturb(np.zeros((1, 2), np.float32), 1.0, np.zeros(1, int), np.zeros(1, int), observations=state)
+    large.perturb(np.zeros((1, 2), np.float32), 1.0, np.zeros(1, int), np.zeros(1, int), observations=state)
+    np.testing.assert_allclose(large._feedback[0], 4.0 * small._feedback[0], rtol=1e-6)  # same draw, 4x the gain
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="feedback_gain must be a positive number"):
+            PCNConfig(noise_strategy="feedback", feedback_gain=bad).validate()
+
+
+def test_mix_feedback_share_chooses_per_episode_between_the_uniform_draw_and_a_feedback_policy() -> None:
+    from agent.config import PCNConfig
+
+    greedy = np.full((2, 2), 0.5, np.float32)
+    envs = np.arange(2)
+    states = np.array([[0.1, 0.2, 0.3], [-0.4, 0.5, 0.6]], np.float32)
+    # share 1: every episode mixes with its feedback policy, as the feedback strategy does
+    mixed = Exploration("mix", LOW, HIGH, np.random.default_rng(5), 2, 200, hold=16, feedback_share=1.0)
+    for i in range(2):
+        mixed.start_episode(i)
+    first = mixed.perturb(greedy, 0.4, envs, np.zeros(2, int), observations=states)
+    rho = mixed.feedback_actions(envs, states)  # the gains are drawn: this reads them back
+    np.testing.assert_allclose(first, np.clip(0.6 * 0.5 + 0.4 * rho, LOW, HIGH), rtol=1e-6)
+    np.testing.assert_array_equal(mixed.perturb(greedy, 0.4, envs, np.full(2, 30), observations=states), first)
+    # share 0 draws nothing more: the mix of before, draw for draw
+    plain = Exploration("mix", LOW, HIGH, np.random.default_rng(5), 2, 200, hold=16)
+    zero = Exploration("mix", LOW, HIGH, np.random.default_rng(5), 2, 200, hold=16, feedback_share=0.0)
+    for t in range(40):
+        if t % 20 == 0:
+            for e in (plain, zero):
+                e.start_episode(0)
+                e.start_episode(1)
+        np.testing.assert_array_equal(
+            plain.perturb(greedy, 0.7, envs, np.full(2, t % 20)),
+            zero.perturb(greedy, 0.7, envs, np.full(2, t % 20), observations=states),
+        )
+    # a share in between: about that share of episodes
+    half = Exploration("mix", LOW, HIGH, np.random.default_rng(0), 1, 200, feedback_share=0.3)
+    chosen = []
+    for _ in range(2000):
+        half.start_episode(0)
+        chosen.append(bool(half._mix_feedback[0]))
+    assert 0.27 < np.mean(chosen) < 0.33
+    with pytest.raises(ValueError, match=r"feedback_share must be in \[0, 1\]"):
+        PCNConfig(noise_strategy="mix", feedback_share=1.5).validate()
+    with pytest.raises(ValueError, match="mix strategy only"):
+        PCNConfig(noise_strategy="gaussian", feedback_share=0.5).validate()
+
+
+def test_feedback_with_hold_draws_a_new_policy_every_hold_steps() -> None:
+    exploration = Exploration("feedback", LOW, HIGH, np.random.default_rng(2), 1, 200, hold=4, feedback_gain=1.0)
+    exploration.start_episode(0)
+    state = np.array([[0.2, -0.1, 0.7]], np.float32)
+    greedy, env = np.zeros((1, 2), np.float32), np.zeros(1, int)
+    draws = [exploration.perturb(greedy, 1.0, env, np.full(1, t), observations=state) for t in range(9)]
+    for t in (1, 2, 3):
+        np.testing.assert_array_equal(draws[t], draws[0])  # one policy for steps 0-3, the same state
+    np.testing.assert_array_equal(draws[7], draws[4])
+    assert np.all(draws[4] != draws[0]) and np.all(draws[8] != draws[4])  # new policies at 4 and 8

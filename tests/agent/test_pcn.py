@@ -461,6 +461,40 @@ def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(10)) >= 8
 
 
+def test_feedback_exploration_acts_on_the_environments_own_observations() -> None:
+    """With the feedback strategy at ratio 1, every collected action is its episode's random feedback
+    policy applied to the observation it was taken in: the trainer hands the exploration each row's
+    raw observation, and each environment keeps one policy for its episode."""
+    trainer = tiny_trainer(noise_strategy="feedback", noise_start=1.0, exploration_cutoff=0, feedback_gain=1.5)
+    trainer.collect(trainer.num_envs, commands=None)
+    for _ in range(5):
+        trainer.update()
+    episodes: list[tuple[np.ndarray, np.ndarray]] = []
+    add = trainer.buffer.add
+
+    def recording_add(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray, step: int):  # type: ignore[no-untyped-def]
+        episodes.append((np.asarray(observations), np.asarray(actions)))
+        return add(observations, actions, rewards, step)
+
+    trainer.buffer.add = recording_add  # type: ignore[method-assign]
+    commands = (
+        np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
+        np.full(trainer.num_envs, 6.0, np.float32),
+    )
+    trainer.collect(trainer.num_envs, commands)
+    exploration = trainer.exploration
+    assert exploration is not None and len(episodes) == trainer.num_envs
+    for i, (observations, actions) in enumerate(episodes):
+        gain = exploration._feedback[i]
+        assert gain is not None and gain.shape == (actions.shape[1], observations.shape[1] + 1)
+        features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
+        expected = exploration.center + exploration.half_range * np.tanh(features @ gain.T)
+        np.testing.assert_allclose(actions, expected, rtol=1e-5, atol=1e-6)
+    # each environment drew its own policy
+    assert len({exploration._feedback[i].tobytes() for i in range(trainer.num_envs)}) == trainer.num_envs  # type: ignore[union-attr]
+    trainer.close()
+
+
 def test_greedy_episodes_are_bounded_by_the_episodes_per_iteration() -> None:
     with pytest.raises(ValueError, match="greedy_episodes"):
         preset_config("ccdst-v0", greedy_episodes=11).validate()
