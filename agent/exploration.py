@@ -90,9 +90,11 @@ class Exploration:
         # the mix's held uniform draw per environment and the episode step it was drawn at (-1: none yet)
         self._held = np.zeros((num_envs, self.dims), np.float32)
         self._held_at = np.full(num_envs, -1, np.int64)
-        # the feedback strategy's gain matrix per environment, drawn at an episode's first step
+        # the feedback strategy's gain matrix per environment (allocated once the observation size is
+        # known), and whether this episode has drawn it yet
         self.feedback_gain = float(feedback_gain)
-        self._feedback: list[np.ndarray | None] = [None] * num_envs
+        self._gains = np.zeros((num_envs, self.dims, 0), np.float32)
+        self._gains_drawn = np.zeros(num_envs, dtype=bool)
         # the mix's episodes that mix with a feedback policy instead of the uniform draw (drawn per episode)
         self.feedback_share = float(feedback_share)
         self._mix_feedback = np.zeros(num_envs, dtype=bool)
@@ -101,7 +103,7 @@ class Exploration:
         """A new episode in environment `env_index`: draw its coloured sequence where one is used, and
         forget its held uniform draw."""
         self._held_at[env_index] = -1
-        self._feedback[env_index] = None
+        self._gains_drawn[env_index] = False
         if self.strategy == "mix" and self.feedback_share > 0.0:
             self._mix_feedback[env_index] = self.rng.random() < self.feedback_share
         if self.uses_coloured:
@@ -138,21 +140,29 @@ class Exploration:
         observations = np.asarray(observations, dtype=np.float32).reshape(len(env_indices), -1)
         features = np.concatenate([observations, np.ones((observations.shape[0], 1), np.float32)], axis=1)
         scale = self.feedback_gain / np.sqrt(features.shape[1])
-        redraw_every = self.hold if self.strategy == "feedback" and timesteps is not None else 0
-        steps = np.zeros(len(env_indices), np.int64) if timesteps is None else np.asarray(timesteps, np.int64)
-        gains = []
-        for row, i in enumerate(np.asarray(env_indices, dtype=np.int64).tolist()):
-            gain = self._feedback[i]
-            stale = redraw_every > 1 and int(steps[row]) - int(self._held_at[i]) >= redraw_every
-            if gain is None or stale or gain.shape[1] != features.shape[1]:
-                if redraw_every > 1:
-                    self._held_at[i] = int(steps[row])
-                gain = self._feedback[i] = (scale * self.rng.standard_normal((self.dims, features.shape[1]))).astype(
-                    np.float32
-                )
-            gains.append(gain)
-        pre = np.einsum("nij,nj->ni", np.stack(gains), features)
+        env_indices = np.asarray(env_indices, dtype=np.int64)
+        if self._gains.shape[2] != features.shape[1]:
+            self._gains = np.zeros((self._gains.shape[0], self.dims, features.shape[1]), np.float32)
+            self._gains_drawn[:] = False
+        redraw = ~self._gains_drawn[env_indices]
+        timed = self.strategy == "feedback" and self.hold > 1 and timesteps is not None
+        if timed:
+            steps = np.asarray(timesteps, dtype=np.int64)
+            redraw |= steps - self._held_at[env_indices] >= self.hold
+        if redraw.any():
+            rows = env_indices[redraw]
+            # one draw for all of them, row after row, as many single draws in row order would be
+            self._gains[rows] = scale * self.rng.standard_normal((rows.size, self.dims, features.shape[1]))
+            self._gains_drawn[rows] = True
+            if timed:
+                self._held_at[rows] = steps[redraw]
+        pre = np.einsum("nij,nj->ni", self._gains[env_indices], features)
         return (self.center + self.half_range * np.tanh(pre)).astype(np.float32)
+
+    def feedback_policy(self, env_index: int) -> np.ndarray | None:
+        """The gain matrix K of environment `env_index`'s current feedback policy (action dimensions x
+        observation dimensions + 1), or None before its episode has drawn one."""
+        return self._gains[env_index].copy() if self._gains_drawn[env_index] else None
 
     def perturb(
         self,

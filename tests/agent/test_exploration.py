@@ -149,7 +149,7 @@ def test_feedback_is_a_random_state_feedback_policy_per_episode() -> None:
     states = np.array([[0.3, -0.2, 1.0], [0.3, -0.2, 1.0]], np.float32)
     first = exploration.perturb(greedy, 1.0, envs, np.zeros(2, int), observations=states)
     # ratio 1: center + half_range * tanh(K [s; 1]), K drawn once per episode with N(0, gain^2 / (d + 1))
-    gains = [exploration._feedback[i] for i in range(2)]
+    gains = [exploration.feedback_policy(i) for i in range(2)]
     assert all(k is not None and k.shape == (2, 4) for k in gains)
     center, half = (HIGH + LOW) / 2, (HIGH - LOW) / 2
     features = np.array([0.3, -0.2, 1.0, 1.0], np.float32)
@@ -168,7 +168,7 @@ def test_feedback_is_a_random_state_feedback_policy_per_episode() -> None:
     np.testing.assert_allclose(mixed, np.clip(0.75 * 0.5 + 0.25 * first, LOW, HIGH), rtol=1e-6)
     # a new episode draws a new policy
     exploration.start_episode(0)
-    assert exploration._feedback[0] is None
+    assert exploration.feedback_policy(0) is None
     fresh = exploration.perturb(greedy, 1.0, envs[:1], np.zeros(1, int), observations=states[:1])
     assert np.all(fresh[0] != first[0])
     with pytest.raises(ValueError, match="needs the observations"):
@@ -184,7 +184,9 @@ def test_feedback_gain_scales_the_draw_and_is_validated() -> None:
     state = np.ones((1, 3), np.float32)
     small.perturb(np.zeros((1, 2), np.float32), 1.0, np.zeros(1, int), np.zeros(1, int), observations=state)
     large.perturb(np.zeros((1, 2), np.float32), 1.0, np.zeros(1, int), np.zeros(1, int), observations=state)
-    np.testing.assert_allclose(large._feedback[0], 4.0 * small._feedback[0], rtol=1e-6)  # same draw, 4x the gain
+    np.testing.assert_allclose(
+        large.feedback_policy(0), 4.0 * small.feedback_policy(0), rtol=1e-6
+    )  # same draw, 4x the gain
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="feedback_gain must be a positive number"):
             PCNConfig(noise_strategy="feedback", feedback_gain=bad).validate()

@@ -485,13 +485,13 @@ def test_feedback_exploration_acts_on_the_environments_own_observations() -> Non
     exploration = trainer.exploration
     assert exploration is not None and len(episodes) == trainer.num_envs
     for i, (observations, actions) in enumerate(episodes):
-        gain = exploration._feedback[i]
+        gain = exploration.feedback_policy(i)
         assert gain is not None and gain.shape == (actions.shape[1], observations.shape[1] + 1)
         features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
         expected = exploration.center + exploration.half_range * np.tanh(features @ gain.T)
         np.testing.assert_allclose(actions, expected, rtol=1e-5, atol=1e-6)
     # each environment drew its own policy
-    assert len({exploration._feedback[i].tobytes() for i in range(trainer.num_envs)}) == trainer.num_envs  # type: ignore[union-attr]
+    assert len({exploration.feedback_policy(i).tobytes() for i in range(trainer.num_envs)}) == trainer.num_envs  # type: ignore[union-attr]
     trainer.close()
 
 
