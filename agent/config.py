@@ -376,14 +376,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         "num_model_updates": 500,
         "max_return": [100.0, 300.0, 0.0, 0.0],  # shaping returns above 200 occur in the buffer
         "scaling_factor": [0.01, 0.01, 0.01, 0.01, 0.001],
-        # The thesis's decaying convex mix with uniform noise, from pure noise: it puts hovers and
-        # landings into the buffer, which Gaussian and pink noise did not (docs/results.md, runs A-F).
-        "noise_strategy": "mix",
+        # The thesis's decaying convex mix, from pure noise: it puts hovers and landings into the buffer,
+        # which Gaussian and pink noise did not (docs/results.md, runs A-F). Mixed not with a uniform draw
+        # but with a random state-feedback policy, tanh(K [s; 1]), K drawn afresh every 16 steps of an
+        # episode ("feedback", gain 1): an exploring episode is a few dozen short closed-loop controllers.
+        # Against the mix's uniform draw held 16 steps (the preset before) on twenty seeds it was not chosen on
+        # (0-9, 13-22): settled fronts landing 20 against 18, landings on them 95 against 61, evaluations
+        # landing 243 against 119 of 600, median settled expected utility 77.4 against 76.3, fidelity as
+        # before (docs/results.md, "Closed-loop exploring episodes"). One policy a whole episode repeats the
+        # buffer's commands more (0.45-0.75 against 0.20-0.25) but never lands.
+        "noise_strategy": "feedback",
+        "feedback_gain": 1.0,
         "noise_start": 1.0,
-        # The mix's uniform draw held 16 steps: an exploring episode is a few dozen steady pushes, which the
-        # network repeats, rather than hundreds of jitters. Forty seeds (0-9, 13-42): landing commands
-        # repeated 21% against 3.3%, 118 landings on the settled fronts against 66, median settled expected
-        # utility 76.35 against 73.2, landing runs 37 against 35 (docs/results.md, "Holding the mix's draw").
+        # Before the feedback policies, the mix's uniform draw held 16 steps: an exploring episode a few
+        # dozen steady pushes, which the network repeats, rather than hundreds of jitters. Forty seeds:
+        # landing commands repeated 21% against 3.3%, 118 landings on the settled fronts against 66
+        # (docs/results.md, "Holding the mix's draw"). The feedback policies are redrawn as often.
         "noise_hold": 16,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
@@ -463,16 +471,17 @@ PRESETS: dict[str, dict[str, Any]] = {
 # mountain car keeps its last evaluation: with a random start an evaluation is one draw, and the best of
 # several draws is an optimistic one. Neither settles its front: a settled command would be one lucky draw.
 # For the same reason the stochastic lander evaluates every 20k steps, not twice as often: more one-draw
-# evaluations to keep the best of would pick a luckier draw, not a better policy. Its mix draws afresh every
-# step, as before: the held draw's gain on the deterministic lander is the network repeating a landing
-# episode exactly, which a random start does not allow, and here (seeds 0-4 at 300k) neither lands
-# (docs/results.md, "The stochastic lander").
+# evaluations to keep the best of would pick a luckier draw, not a better policy. It explores with the mix
+# drawing afresh every step, as before: the held draw's gain on the deterministic lander is the network
+# repeating a landing episode exactly, which a random start does not allow, and here (seeds 0-4 at 300k)
+# neither lands (docs/results.md, "The stochastic lander"); the feedback policies were not run on it.
 PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
         for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
-        if name not in ("settle_rounds", "settle_horizons", "noise_hold")
+        if name not in ("settle_rounds", "settle_horizons", "noise_hold", "feedback_gain")
     },
+    "noise_strategy": "mix",
     "eval_every": 20_000,
 }
 PRESETS["mo-mountaincarcontinuous-v0"] = {
@@ -536,11 +545,12 @@ PRESETS["mo-swimmer-v5"] = {
 def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
     """The preset for `env_id` (defaults where there is none), with `overrides` applied on top.
 
-    A preset's `noise_hold` belongs to its mix strategy: overriding `noise_strategy` with another one
-    (and not `noise_hold` too) starts that strategy without the hold, which applies to the mix only."""
+    A preset's `noise_hold` belongs to its strategy: overriding `noise_strategy` with another one (and
+    not `noise_hold` too) starts that strategy without the hold (a fresh draw every step)."""
     values: dict[str, Any] = {"env_id": env_id, **PRESETS.get(env_id, {})}
     given = {k: v for k, v in overrides.items() if v is not None}
-    if given.get("noise_strategy", "mix") != "mix" and "noise_hold" not in given:
+    changed = "noise_strategy" in given and given["noise_strategy"] != values.get("noise_strategy", "gaussian")
+    if changed and "noise_hold" not in given:
         values.pop("noise_hold", None)
     values.update(given)
     config = PCNConfig.from_dict(values)

@@ -48,19 +48,24 @@ def test_validate_rejects_with_the_field_named(changes: dict[str, Any], message:
     assert message in str(error.value)
 
 
-def test_a_presets_held_draw_goes_with_its_mix_when_another_strategy_is_chosen() -> None:
+def test_a_presets_held_draw_goes_with_its_strategy_when_another_one_is_chosen() -> None:
     lander = "mo-lunar-lander-continuous-deterministic-v0"
-    assert preset_config(lander).noise_hold == 16
-    assert preset_config(lander, noise_strategy="mix").noise_hold == 16
+    config = preset_config(lander)
+    assert (config.noise_strategy, config.noise_hold, config.feedback_gain) == ("feedback", 16, 1.0)
+    assert preset_config(lander, noise_strategy="feedback").noise_hold == 16  # the preset's own strategy
     assert preset_config(lander, noise_hold=4).noise_hold == 4
-    for strategy in ("gaussian", "pink", "epsilon"):
+    for strategy in ("mix", "gaussian", "pink", "epsilon"):
         config = preset_config(lander, noise_strategy=strategy)
         assert (config.noise_strategy, config.noise_hold) == (strategy, 1)
+    # the preset before the feedback policies: the mix with its draw held, asked for both
+    assert preset_config(lander, noise_strategy="mix", noise_hold=16).noise_hold == 16
     # asked for both, the hold and a strategy it does not apply to, it is refused as before
     with pytest.raises(ValueError, match="noise_hold applies to the mix and feedback strategies only, not 'pink'"):
         preset_config(lander, noise_strategy="pink", noise_hold=16)
     # the thesis grid's static Gaussian noise on the lander preset
     assert preset_config(lander, noise_strategy="gaussian", noise_start=0.1).noise_hold == 1
+    # a preset without a strategy of its own (CCDST's is gaussian) is unaffected by asking for its own
+    assert preset_config("ccdst-v0", noise_strategy="gaussian").noise_hold == 1
 
 
 def test_only_deterministic_presets_settle_their_fronts() -> None:
@@ -70,12 +75,22 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
     assert settling == {"mo-lunar-lander-continuous-deterministic-v0", "mo-mountaincarcontinuous-deterministic-v0"}
     assert settling <= set(DETERMINISTIC_ENV_IDS)
     # the stochastic lander shares everything else with its deterministic variant but the evaluation cadence
-    # and the held draw (the stochastic mountain car does not keep its best evaluation either)
+    # and its exploration, the mix drawing afresh every step (the stochastic mountain car does not keep its
+    # best evaluation either)
     stochastic = preset_config("mo-lunar-lander-continuous-v3").to_dict()
     deterministic = preset_config("mo-lunar-lander-continuous-deterministic-v0").to_dict()
     differing = {k for k in stochastic if stochastic[k] != deterministic[k]}
-    assert differing == {"env_id", "settle_rounds", "settle_horizons", "eval_every", "noise_hold"}
+    assert differing == {
+        "env_id",
+        "settle_rounds",
+        "settle_horizons",
+        "eval_every",
+        "noise_strategy",
+        "noise_hold",
+        "feedback_gain",
+    }
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
+    assert (stochastic["noise_strategy"], deterministic["noise_strategy"]) == ("mix", "feedback")
     assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
 
