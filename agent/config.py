@@ -384,7 +384,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         # (0-9, 13-22): settled fronts landing 20 against 18, landings on them 95 against 61, evaluations
         # landing 243 against 119 of 600, median settled expected utility 77.4 against 76.3, fidelity as
         # before (docs/results.md, "Closed-loop exploring episodes"). One policy a whole episode repeats the
-        # buffer's commands more (0.45-0.75 against 0.20-0.25) but never lands.
+        # buffer's commands more (0.45-0.75 against 0.20-0.25) but lands on none of seeds 0-2.
         "noise_strategy": "feedback",
         "feedback_gain": 1.0,
         "noise_start": 1.0,
