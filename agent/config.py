@@ -551,7 +551,9 @@ def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
     not `noise_hold` too) starts that strategy without the hold (a fresh draw every step)."""
     values: dict[str, Any] = {"env_id": env_id, **PRESETS.get(env_id, {})}
     given = {k: v for k, v in overrides.items() if v is not None}
-    changed = "noise_strategy" in given and given["noise_strategy"] != values.get("noise_strategy", "gaussian")
+    changed = "noise_strategy" in given and given["noise_strategy"] != values.get(
+        "noise_strategy", PCNConfig.noise_strategy
+    )
     if changed and "noise_hold" not in given:
         values.pop("noise_hold", None)
     values.update(given)

@@ -132,11 +132,13 @@ class Exploration:
         return self._held[env_indices]
 
     def feedback_actions(
-        self, env_indices: np.ndarray, observations: np.ndarray, timesteps: np.ndarray | None = None
+        self, env_indices: np.ndarray, observations: np.ndarray | None, timesteps: np.ndarray | None = None
     ) -> np.ndarray:
         """Each row's action under its environment's random feedback policy for this episode (its gain
         matrix drawn at first use after `start_episode`, in row order; the feedback strategy with
         `hold` > 1 draws a new one every `hold` steps of the episode)."""
+        if observations is None:
+            raise ValueError("feedback exploration needs the observations")
         observations = np.asarray(observations, dtype=np.float32).reshape(len(env_indices), -1)
         features = np.concatenate([observations, np.ones((observations.shape[0], 1), np.float32)], axis=1)
         scale = self.feedback_gain / np.sqrt(features.shape[1])
@@ -184,15 +186,11 @@ class Exploration:
             uniform = self.uniform_actions(n) if self.hold == 1 else self.held_uniform_actions(env_indices, timesteps)
             if self.feedback_share > 0.0:
                 rows = self._mix_feedback[np.asarray(env_indices, dtype=np.int64)]
-                if rows.any():
-                    if observations is None:
-                        raise ValueError("the mix with feedback episodes needs the observations")
-                    uniform = uniform.copy()
-                    uniform[rows] = self.feedback_actions(np.asarray(env_indices)[rows], np.asarray(observations)[rows])
+                if rows.any():  # `uniform` is a fresh array either way, so it is written in place
+                    chosen = None if observations is None else np.asarray(observations)[rows]
+                    uniform[rows] = self.feedback_actions(np.asarray(env_indices)[rows], chosen)
             noisy = (1.0 - ratio) * actions + ratio * uniform
         elif self.strategy == "feedback":
-            if observations is None:
-                raise ValueError("the feedback strategy needs the observations")
             noisy = (1.0 - ratio) * actions + ratio * self.feedback_actions(env_indices, observations, timesteps)
         elif self.strategy == "uniform":
             noisy = actions + ratio * self.half_range * self.rng.uniform(-1.0, 1.0, actions.shape)
