@@ -383,9 +383,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         # Against the mix's uniform draw held 16 steps (the preset before) on twenty seeds it was not chosen on
         # (0-9, 13-22): settled fronts landing 20 against 18, landings on them 95 against 61, evaluations
         # landing 243 against 119 of 600, median settled expected utility 77.4 against 76.3, fidelity as
-        # before; seeds 23-32, run after adopting it, level or behind (thirty seeds: 30 fronts landing
-        # against 28, expected utility 77.2 against 76.65; docs/results.md, "Closed-loop exploring
-        # episodes"). One policy a whole episode repeats the
+        # before; seeds 23-42, run after adopting it, level or behind on 23-32 and landing more on 33-42
+        # (forty seeds: 40 fronts landing against 37, 152 landings against 118, expected utility 76.9
+        # against 76.35, level where both land; docs/results.md, "Closed-loop exploring episodes").
+        # One policy a whole episode repeats the
         # buffer's commands more (0.45-0.75 against 0.20-0.25) but lands on none of seeds 0-2.
         "noise_strategy": "feedback",
         "feedback_gain": 1.0,
