@@ -158,6 +158,11 @@ class PCNConfig:
     step, the thesis's). Held draws push one way for a while instead of jittering around the
     policy's action. With the feedback strategy, steps between new random feedback policies (1: one
     policy for the whole episode)."""
+    noise_hold_until: int = 0
+    """Environment step from which `noise_hold` no longer applies (0: it applies throughout). From that
+    step on the mix draws afresh every step and the feedback strategy keeps one policy for the whole
+    episode (with feedback: short controllers early, one closed-loop controller an episode late;
+    measured on the lander in docs/results.md, "Closed-loop exploring episodes", not adopted)."""
     feedback_gain: float = 2.0
     """Scale of the feedback strategy's random gains: each entry of K is N(0, gain^2 / (d + 1)) for d
     observation dimensions, so for observations of unit scale tanh(K [s; 1]) spans the action range."""
@@ -254,6 +259,10 @@ class PCNConfig:
             raise ValueError(f"feedback_share applies to the mix strategy only, not {self.noise_strategy!r}")
         if self.noise_hold > 1 and self.noise_strategy not in ("mix", "feedback"):
             raise ValueError(f"noise_hold applies to the mix and feedback strategies only, not {self.noise_strategy!r}")
+        if self.noise_hold_until < 0:
+            raise ValueError(f"noise_hold_until must be >= 0, got {self.noise_hold_until}")
+        if self.noise_hold_until > 0 and self.noise_hold == 1:
+            raise ValueError("noise_hold_until ends a hold, so it needs noise_hold > 1")
         if self.polish_updates < 0:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
         if self.settle_rounds < 0:
@@ -557,6 +566,8 @@ def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
     )
     if changed and "noise_hold" not in given:
         values.pop("noise_hold", None)
+        if "noise_hold_until" not in given:
+            values.pop("noise_hold_until", None)
     values.update(given)
     config = PCNConfig.from_dict(values)
     config.validate()

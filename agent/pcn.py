@@ -261,6 +261,9 @@ class PCNTrainer:
         act_log: list[list[Any]] = [[] for _ in range(count)]
         rew_log: list[list[np.ndarray]] = [[] for _ in range(count)]
         if self.exploration is not None:
+            # every episode of a collection starts and ends in it, so the hold changes between episodes
+            until = self.config.noise_hold_until
+            self.exploration.hold = 1 if 0 < until <= self.global_step else max(self.config.noise_hold, 1)
             for i in range(count):
                 self.exploration.start_episode(i)
         conditioned = commands is not None

@@ -495,6 +495,74 @@ def test_feedback_exploration_acts_on_the_environments_own_observations() -> Non
     trainer.close()
 
 
+def test_noise_hold_until_ends_the_feedback_schedule_with_one_policy_an_episode() -> None:
+    """Before `noise_hold_until` the feedback strategy draws a new policy every `noise_hold` steps, so
+    an episode's last policy does not explain its first actions; from that step on each episode keeps
+    one policy, which explains every action it took."""
+    trainer = tiny_trainer(
+        noise_strategy="feedback",
+        noise_start=1.0,
+        exploration_cutoff=0,
+        feedback_gain=1.5,
+        noise_hold=2,
+        noise_hold_until=10**9,
+    )
+    trainer.collect(trainer.num_envs, commands=None)
+    for _ in range(5):
+        trainer.update()
+    episodes: list[tuple[np.ndarray, np.ndarray]] = []
+    add = trainer.buffer.add
+
+    def recording_add(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray, step: int):  # type: ignore[no-untyped-def]
+        episodes.append((np.asarray(observations), np.asarray(actions)))
+        return add(observations, actions, rewards, step)
+
+    trainer.buffer.add = recording_add  # type: ignore[method-assign]
+    commands = (
+        np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
+        np.full(trainer.num_envs, 6.0, np.float32),
+    )
+    exploration = trainer.exploration
+    assert exploration is not None
+
+    def explained(i: int) -> np.ndarray:
+        observations, actions = episodes[i]
+        gain = exploration.feedback_policy(i)
+        assert gain is not None
+        features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
+        expected = exploration.center + exploration.half_range * np.tanh(features @ gain.T)
+        return np.isclose(actions, expected, rtol=1e-5, atol=1e-6).all(axis=1)
+
+    trainer.collect(trainer.num_envs, commands)
+    assert exploration.hold == 2
+    long = [i for i in range(trainer.num_envs) if len(episodes[i][1]) >= 3]
+    assert len(long) >= 3
+    for i in long:
+        steps = explained(i)
+        last_draw = (len(steps) - 1) // 2 * 2  # the step the episode's last policy was drawn at
+        assert steps[last_draw:].all() and not steps[:last_draw].any()
+
+    episodes.clear()
+    trainer.config.noise_hold_until = trainer.global_step  # reached: one policy an episode from here
+    trainer.collect(trainer.num_envs, commands)
+    assert exploration.hold == 1
+    assert sum(len(episodes[i][1]) >= 3 for i in range(trainer.num_envs)) >= 3
+    for i in range(trainer.num_envs):
+        assert explained(i).all()
+    trainer.close()
+
+
+def test_noise_hold_until_is_validated() -> None:
+    with pytest.raises(ValueError, match="noise_hold_until must be >= 0"):
+        PCNConfig(noise_strategy="feedback", noise_hold=16, noise_hold_until=-1).validate()
+    with pytest.raises(ValueError, match="needs noise_hold > 1"):
+        PCNConfig(noise_strategy="feedback", noise_hold_until=1000).validate()
+    PCNConfig(noise_strategy="feedback", noise_hold=16, noise_hold_until=1000).validate()
+    # a preset's hold and its end belong to its strategy
+    config = preset_config("mo-lunar-lander-continuous-deterministic-v0", noise_strategy="mix", noise_hold_until=None)
+    assert config.noise_hold == 1 and config.noise_hold_until == 0
+
+
 def test_greedy_episodes_are_bounded_by_the_episodes_per_iteration() -> None:
     with pytest.raises(ValueError, match="greedy_episodes"):
         preset_config("ccdst-v0", greedy_episodes=11).validate()
