@@ -461,11 +461,12 @@ def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(10)) >= 8
 
 
-def test_feedback_exploration_acts_on_the_environments_own_observations() -> None:
-    """With the feedback strategy at ratio 1, every collected action is its episode's random feedback
-    policy applied to the observation it was taken in: the trainer hands the exploration each row's
-    raw observation, and each environment keeps one policy for its episode."""
-    trainer = tiny_trainer(noise_strategy="feedback", noise_start=1.0, exploration_cutoff=0, feedback_gain=1.5)
+def warmed_up_and_recording(
+    trainer: PCNTrainer,
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple[np.ndarray, np.ndarray]]:
+    """Warm `trainer` up (random episodes, five updates), then record the observations and actions of
+    every episode its buffer is given from here on; returns the record and one command per
+    environment for the next collection."""
     trainer.collect(trainer.num_envs, commands=None)
     for _ in range(5):
         trainer.update()
@@ -481,6 +482,15 @@ def test_feedback_exploration_acts_on_the_environments_own_observations() -> Non
         np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
         np.full(trainer.num_envs, 6.0, np.float32),
     )
+    return episodes, commands
+
+
+def test_feedback_exploration_acts_on_the_environments_own_observations() -> None:
+    """With the feedback strategy at ratio 1, every collected action is its episode's random feedback
+    policy applied to the observation it was taken in: the trainer hands the exploration each row's
+    raw observation, and each environment keeps one policy for its episode."""
+    trainer = tiny_trainer(noise_strategy="feedback", noise_start=1.0, exploration_cutoff=0, feedback_gain=1.5)
+    episodes, commands = warmed_up_and_recording(trainer)
     trainer.collect(trainer.num_envs, commands)
     exploration = trainer.exploration
     assert exploration is not None and len(episodes) == trainer.num_envs
@@ -507,21 +517,7 @@ def test_noise_hold_until_ends_the_feedback_schedule_with_one_policy_an_episode(
         noise_hold=2,
         noise_hold_until=10**9,
     )
-    trainer.collect(trainer.num_envs, commands=None)
-    for _ in range(5):
-        trainer.update()
-    episodes: list[tuple[np.ndarray, np.ndarray]] = []
-    add = trainer.buffer.add
-
-    def recording_add(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray, step: int):  # type: ignore[no-untyped-def]
-        episodes.append((np.asarray(observations), np.asarray(actions)))
-        return add(observations, actions, rewards, step)
-
-    trainer.buffer.add = recording_add  # type: ignore[method-assign]
-    commands = (
-        np.tile([[-3.0, 5.0]], (trainer.num_envs, 1)).astype(np.float32),
-        np.full(trainer.num_envs, 6.0, np.float32),
-    )
+    episodes, commands = warmed_up_and_recording(trainer)
     exploration = trainer.exploration
     assert exploration is not None
 
