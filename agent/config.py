@@ -486,7 +486,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 # evaluations to keep the best of would pick a luckier draw, not a better policy. It explores with the mix
 # drawing afresh every step, as before: the held draw's gain on the deterministic lander is the network
 # repeating a landing episode exactly, which a random start does not allow, and here (seeds 0-4 at 300k)
-# neither lands (docs/results.md, "The stochastic lander"); the feedback policies were not run on it.
+# neither lands (docs/results.md, "The stochastic lander"), nor with the feedback policies (0 of 310
+# episodes asked again land).
 PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
