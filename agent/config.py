@@ -567,8 +567,6 @@ def preset_config(env_id: str, **overrides: Any) -> PCNConfig:
     )
     if changed and "noise_hold" not in given:
         values.pop("noise_hold", None)
-        if "noise_hold_until" not in given:
-            values.pop("noise_hold_until", None)
     values.update(given)
     config = PCNConfig.from_dict(values)
     config.validate()

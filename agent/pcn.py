@@ -263,7 +263,7 @@ class PCNTrainer:
         if self.exploration is not None:
             # every episode of a collection starts and ends in it, so the hold changes between episodes
             until = self.config.noise_hold_until
-            self.exploration.hold = 1 if 0 < until <= self.global_step else max(self.config.noise_hold, 1)
+            self.exploration.hold = 1 if 0 < until <= self.global_step else self.config.noise_hold
             for i in range(count):
                 self.exploration.start_episode(i)
         conditioned = commands is not None

@@ -15,6 +15,7 @@ from agent.callbacks import Callback
 from agent.checkpoint import load_checkpoint
 from agent.config import PCNConfig, preset_config
 from agent.envs import CCDST_TRUE_HYPERVOLUME
+from agent.exploration import Exploration
 from agent.pcn import PCNTrainer
 
 
@@ -485,6 +486,15 @@ def warmed_up_and_recording(
     return episodes, commands
 
 
+def feedback_expected(exploration: Exploration, env_index: int, observations: np.ndarray) -> np.ndarray:
+    """The actions environment `env_index`'s current feedback policy takes in `observations`, from its
+    gain matrix as `feedback_policy` reports it."""
+    gain = exploration.feedback_policy(env_index)
+    assert gain is not None and gain.shape == (exploration.dims, observations.shape[1] + 1)
+    features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
+    return exploration.center + exploration.half_range * np.tanh(features @ gain.T)
+
+
 def test_feedback_exploration_acts_on_the_environments_own_observations() -> None:
     """With the feedback strategy at ratio 1, every collected action is its episode's random feedback
     policy applied to the observation it was taken in: the trainer hands the exploration each row's
@@ -495,11 +505,8 @@ def test_feedback_exploration_acts_on_the_environments_own_observations() -> Non
     exploration = trainer.exploration
     assert exploration is not None and len(episodes) == trainer.num_envs
     for i, (observations, actions) in enumerate(episodes):
-        gain = exploration.feedback_policy(i)
-        assert gain is not None and gain.shape == (actions.shape[1], observations.shape[1] + 1)
-        features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
-        expected = exploration.center + exploration.half_range * np.tanh(features @ gain.T)
-        np.testing.assert_allclose(actions, expected, rtol=1e-5, atol=1e-6)
+        assert actions.shape[1] == exploration.dims
+        np.testing.assert_allclose(actions, feedback_expected(exploration, i, observations), rtol=1e-5, atol=1e-6)
     # each environment drew its own policy
     assert len({exploration.feedback_policy(i).tobytes() for i in range(trainer.num_envs)}) == trainer.num_envs  # type: ignore[union-attr]
     trainer.close()
@@ -523,10 +530,7 @@ def test_noise_hold_until_ends_the_feedback_schedule_with_one_policy_an_episode(
 
     def explained(i: int) -> np.ndarray:
         observations, actions = episodes[i]
-        gain = exploration.feedback_policy(i)
-        assert gain is not None
-        features = np.concatenate([observations, np.ones((len(observations), 1), np.float32)], axis=1)
-        expected = exploration.center + exploration.half_range * np.tanh(features @ gain.T)
+        expected = feedback_expected(exploration, i, observations)
         return np.isclose(actions, expected, rtol=1e-5, atol=1e-6).all(axis=1)
 
     trainer.collect(trainer.num_envs, commands)
