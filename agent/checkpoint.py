@@ -39,12 +39,14 @@ from safetensors.torch import load_file, save_file
 from torch.overrides import TorchFunctionMode
 
 from agent.envs import require_registered_env_id, require_safe_env_kwargs
-from agent.model import ModelSpec, PCNModel, Policy
+from agent.model import MAX_COMMAND_FEATURES, ModelSpec, PCNModel, Policy
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """Version 2 added the action head (`model.action_head`, `action_bins`, `action_components`) and observation
-normalisation (`model.normalize_observations`, tensors `obs_shift` and `obs_scale`)."""
-READABLE_FORMAT_VERSIONS = (1, 2)
+normalisation (`model.normalize_observations`, tensors `obs_shift` and `obs_scale`); version 3 the command
+features (`model.command_features`, `command_feature_scale`, tensors `command_shift`, `command_scale` and
+`command_frequencies`)."""
+READABLE_FORMAT_VERSIONS = (1, 2, 3)
 WEIGHTS_FILE = "model.safetensors"
 META_FILE = "checkpoint.json"
 FRONT_FILE = "front.json"
@@ -115,6 +117,9 @@ class ModelInfo(_Strict):
     action_components: int = Field(default=0, ge=0, le=64)
     quantized: bool = False
     normalize_observations: bool = False
+    # format 3: random Fourier features of the command; earlier checkpoints have none
+    command_features: int = Field(default=0, ge=0, le=MAX_COMMAND_FEATURES)
+    command_feature_scale: float = Field(default=0.0, ge=0, le=1000, allow_inf_nan=False)
 
 
 class CheckpointMeta(_Strict):

@@ -124,6 +124,16 @@ class PCNConfig:
     (fixed from then on and saved with the weights). The state embedding is a sigmoid of a linear
     map: an observation whose scale is tiny (the mountain car's velocity spans 0.14) barely moves it
     otherwise, so the policy can hardly tell which way the car is going."""
+    command_features: int = 0
+    """Random Fourier features of the command (0: the thesis's linear command embedding). The command
+    embedding then sees sin and cos of this many random projections of the command, standardised by
+    the warm-up episodes' returns-to-go and horizons (fixed from then on and saved with the weights).
+    Commands a few hundredths apart then embed far apart, so the network can recall which of several
+    episodes from one start state a command asks for (measured on the lander in docs/results.md,
+    "Command features")."""
+    command_feature_scale: float = 3.0
+    """Standard deviation of the command features' random frequencies, per standard deviation of the
+    warm-up commands: higher resolves nearer commands and generalises between them less."""
     tanh_output: bool | None = None
     """Bound continuous actions with tanh rescaled to the Box bounds. None: on where bounds are finite;
     False reproduces the thesis's first, unbounded version."""
@@ -251,6 +261,11 @@ class PCNConfig:
             raise ValueError("gamma must be in [0, 1]")
         if self.noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1, got {self.noise_hold}")
+        if not 0 <= self.command_features <= 4096:  # agent.model.MAX_COMMAND_FEATURES (no torch import here)
+            raise ValueError(f"command_features must be in [0, 4096], got {self.command_features}")
+        scale = self.command_feature_scale
+        if not (math.isfinite(scale) and 0 < scale <= 1000):
+            raise ValueError(f"command_feature_scale must be in (0, 1000], got {scale}")
         if not (math.isfinite(self.feedback_gain) and self.feedback_gain > 0):
             raise ValueError(f"feedback_gain must be a positive number, got {self.feedback_gain}")
         if not 0.0 <= self.feedback_share <= 1.0:

@@ -19,11 +19,20 @@ The command is (desired return, desired horizon) multiplied by a per-objective s
   main and side engine fire as one episode fired them).
 - discrete action spaces: logits, cross-entropy, argmax.
 
-Scaling factor, bounds and bin values are buffers, so they travel with the weights in the checkpoint.
+The command embedding is the thesis's sigmoid of a linear map of the scaled command, or (with
+``command_features``) of random Fourier features of it: sines and cosines of random projections of
+the command standardised by the warm-up episodes' statistics (Tancik et al. 2020). A linear map of
+commands a few hundredths apart gives nearly the same embedding, so a network that must tell apart
+episodes from one start state by their commands alone (the deterministic lander's front) learns them
+slowly; the features spread such commands apart at the frequencies drawn.
+
+Scaling factor, bounds, bin values and the command features' statistics and frequencies are
+buffers, so they travel with the weights in the checkpoint.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Literal, Protocol
 
@@ -34,6 +43,7 @@ from torch import nn
 
 ActionHead = Literal["mse", "bins", "mixture"]
 ACTION_HEADS: tuple[str, ...] = ("mse", "bins", "mixture")
+MAX_COMMAND_FEATURES = 4096
 LOG_STD_RANGE = (-7.0, 1.0)
 """Bounds of the mixture components' log standard deviations, so the likelihood stays finite."""
 
@@ -60,6 +70,13 @@ class ModelSpec:
     stored episode is one the greedy policy can repeat exactly (as with discrete actions)."""
     normalize_observations: bool = False
     """Observations are shifted and scaled (buffers `obs_shift`, `obs_scale`) before the embedding."""
+    command_features: int = 0
+    """Random Fourier features of the command: the command embedding sees sin and cos of this many
+    random projections of the standardised command (buffers `command_shift`, `command_scale`,
+    `command_frequencies`); 0: the scaled command itself, the thesis's."""
+    command_feature_scale: float = 0.0
+    """Standard deviation of the features' frequencies, per unit of a standardised command (0 where
+    there are no features)."""
 
     def __post_init__(self) -> None:
         if self.action_head not in ACTION_HEADS:
@@ -82,6 +99,20 @@ class ModelSpec:
                 raise ValueError(f"action_components must be in [1, 64], got {self.action_components}")
         elif self.action_components != 0:
             raise ValueError(f"action_components is only for the mixture head, got {self.action_components}")
+        if not 0 <= self.command_features <= MAX_COMMAND_FEATURES:
+            raise ValueError(f"command_features must be in [0, {MAX_COMMAND_FEATURES}], got {self.command_features}")
+        if self.command_features:
+            scale = self.command_feature_scale
+            if not (isinstance(scale, (int, float)) and math.isfinite(scale) and 0 < scale <= 1000):
+                raise ValueError(f"command_feature_scale must be in (0, 1000], got {scale!r}")
+        elif self.command_feature_scale != 0:
+            scale = self.command_feature_scale
+            raise ValueError(f"command_feature_scale is only for command_features > 0, got {scale}")
+
+    @property
+    def command_input_dim(self) -> int:
+        """Width of the command embedding's input."""
+        return 2 * self.command_features if self.command_features else self.reward_dim + 1
 
     @property
     def output_dim(self) -> int:
@@ -92,7 +123,7 @@ class ModelSpec:
             return self.action_components * (1 + 2 * self.action_dim)
         return self.action_dim
 
-    def to_dict(self) -> dict[str, int | bool | str]:
+    def to_dict(self) -> dict[str, int | float | bool | str]:
         return asdict(self)
 
 
@@ -106,6 +137,9 @@ class PCNModel(nn.Module):
     bin_values: torch.Tensor
     obs_shift: torch.Tensor
     obs_scale: torch.Tensor
+    command_shift: torch.Tensor
+    command_scale: torch.Tensor
+    command_frequencies: torch.Tensor
 
     def __init__(
         self,
@@ -113,7 +147,9 @@ class PCNModel(nn.Module):
         scaling_factor: np.ndarray,
         action_low: np.ndarray | None = None,
         action_high: np.ndarray | None = None,
+        feature_seed: int = 0,
     ) -> None:
+        """`feature_seed` draws the command features' frequencies (a loaded checkpoint's replace them)."""
         super().__init__()
         self.spec = spec
         scaling = np.asarray(scaling_factor, dtype=np.float32)
@@ -138,11 +174,17 @@ class PCNModel(nn.Module):
         if spec.normalize_observations:
             self.register_buffer("obs_shift", torch.zeros(spec.obs_dim))
             self.register_buffer("obs_scale", torch.ones(spec.obs_dim))
+        if spec.command_features:
+            self.register_buffer("command_shift", torch.zeros(spec.reward_dim + 1))
+            self.register_buffer("command_scale", torch.ones(spec.reward_dim + 1))
+            generator = torch.Generator().manual_seed(feature_seed)
+            frequencies = torch.randn(spec.reward_dim + 1, spec.command_features, generator=generator)
+            self.register_buffer("command_frequencies", frequencies * spec.command_feature_scale)
 
         hidden = spec.hidden_dim
         state, command, hidden_layer, last = (
             nn.Linear(spec.obs_dim, hidden),
-            nn.Linear(spec.reward_dim + 1, hidden),
+            nn.Linear(spec.command_input_dim, hidden),
             nn.Linear(hidden, hidden),
             nn.Linear(hidden, spec.output_dim),
         )
@@ -160,6 +202,9 @@ class PCNModel(nn.Module):
         command = torch.cat((desired_return, desired_horizon), dim=-1).mul_(self.scaling_factor)
         if self.spec.normalize_observations:
             observation = (observation - self.obs_shift) / self.obs_scale
+        if self.spec.command_features:
+            projected = ((command - self.command_shift) / self.command_scale) @ self.command_frequencies
+            command = torch.cat((projected.sin(), projected.cos()), dim=-1)
         # The modules' own computation (state_embedding, command_embedding, head), spelled out as
         # addmm with in-place activations: the same values and gradients bit for bit, without a
         # module call per layer. At the lander's sizes that call overhead was a third of an acting
@@ -257,6 +302,19 @@ class PCNModel(nn.Module):
         std = data.std(axis=0)
         self.obs_shift.copy_(torch.as_tensor(data.mean(axis=0), dtype=torch.float32))
         self.obs_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
+
+    @torch.no_grad()
+    def set_command_statistics(self, desired_returns: np.ndarray, desired_horizons: np.ndarray) -> None:
+        """Fix the command features' standardisation to the mean and standard deviation of these
+        commands, scaled as the network scales them (a component that does not vary keeps scale 1)."""
+        if not self.spec.command_features:
+            raise ValueError("this model was built without command features")
+        commands = np.concatenate(
+            (np.asarray(desired_returns, np.float64), np.asarray(desired_horizons, np.float64).reshape(-1, 1)), axis=1
+        ) * self.scaling_factor.numpy().astype(np.float64)
+        std = commands.std(axis=0)
+        self.command_shift.copy_(torch.as_tensor(commands.mean(axis=0), dtype=torch.float32))
+        self.command_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
 
     @torch.no_grad()
     def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:

@@ -190,8 +190,10 @@ class PCNTrainer:
             else 0,
             normalize_observations=config.normalize_observations,
             quantized=bins and config.quantize_actions,
+            command_features=config.command_features,
+            command_feature_scale=config.command_feature_scale if config.command_features else 0.0,
         )
-        self.model = PCNModel(spec, scaling, self.action_low, self.action_high)
+        self.model = PCNModel(spec, scaling, self.action_low, self.action_high, feature_seed=config.seed)
         # torch's fused Adam kernel, called directly (agent/optim.py): the same steps as
         # torch.optim.Adam(fused=True), without its 1.4 s import of torch._dynamo or per-step hooks
         self.optimizer = FusedAdam(self.model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
@@ -531,6 +533,8 @@ class PCNTrainer:
                 self.collect(min(self.num_envs, config.num_er_episodes - start), commands=None)
             if config.normalize_observations:
                 self._fix_observation_statistics()
+            if config.command_features:
+                self._fix_command_statistics()
             late_from = config.eval_late_start * config.total_timesteps
             schedule = (config.eval_every, config.eval_every_late, late_from)
             next_eval = next_evaluation(0, *schedule)
@@ -606,6 +610,15 @@ class PCNTrainer:
         self.model.set_observation_statistics(observations)
         if self.acting_model is not self.model:
             self.acting_model.set_observation_statistics(observations)
+
+    def _fix_command_statistics(self) -> None:
+        """Standardise the command features' input by the warm-up episodes' commands (every step's
+        return-to-go and horizon, as training feeds them), in both networks."""
+        episodes = self.buffer.episodes
+        returns = np.concatenate([e.returns_to_go for e in episodes])
+        horizons = np.concatenate([np.arange(e.length, 0, -1, dtype=np.float32) for e in episodes])
+        for model in {id(m): m for m in (self.model, self.acting_model)}.values():
+            model.set_command_statistics(returns, horizons)
 
     def _evaluate_and_report(self) -> None:
         metrics, points = self.evaluate()

@@ -41,7 +41,7 @@ def test_a_head_trains_saves_and_loads_with_identical_actions(head: str, tmp_pat
     assert shift[1] > 0.2 and np.all(trainer.model.obs_scale.numpy() > 0)
     folder = trainer.save(tmp_path / head)
     meta = read_meta(folder)
-    assert meta.format_version == 2 and meta.model.action_head == head and meta.model.normalize_observations
+    assert meta.format_version == 3 and meta.model.action_head == head and meta.model.normalize_observations
     assert meta.model.action_bins == (DEFAULT_ACTION_BINS if head == "bins" else 0)
     assert meta.model.action_components == (DEFAULT_ACTION_COMPONENTS if head == "mixture" else 0)
     loaded = load_checkpoint(folder)

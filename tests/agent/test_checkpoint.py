@@ -56,7 +56,7 @@ def test_save_then_load_gives_identical_actions(ccdst_checkpoint: Path) -> None:
 
 def test_checkpoint_metadata_is_complete(ccdst_checkpoint: Path) -> None:
     meta = read_meta(ccdst_checkpoint)
-    assert meta.env.id == "ccdst-v0" and meta.format_version == 2
+    assert meta.env.id == "ccdst-v0" and meta.format_version == 3
     assert meta.spaces.objective_names == ["time", "treasure"]
     assert meta.steps >= 1_500 and meta.seed == 0 and meta.wall_time > 0
     assert meta.command.startswith("test fixture")
@@ -104,6 +104,18 @@ def test_wrong_shapes(copy: Path) -> None:
     save_file(state, str(copy / "model.safetensors"))
     rehash(copy)
     expect_error(copy, "model.safetensors", "head.0.weight", "shape")
+
+
+def test_command_features_declared_without_their_tensors(copy: Path) -> None:
+    # a format-3 checkpoint.json naming command features whose weights file lacks their tensors
+    edit_meta(copy, lambda m: m["model"].update(command_features=8, command_feature_scale=3.0))
+    expect_error(copy, "model.safetensors", "tensors missing", "command_frequencies", "command_shift")
+    edit_meta(copy, lambda m: m["model"].update(command_features=10**6))
+    expect_error(copy, "checkpoint.json", "model.command_features")
+    edit_meta(copy, lambda m: m["model"].update(command_features=8, command_feature_scale=-1.0))
+    expect_error(copy, "checkpoint.json", "model.command_feature_scale")
+    edit_meta(copy, lambda m: m["model"].update(command_features=0, command_feature_scale=3.0))
+    expect_error(copy, "checkpoint.json", "field 'model'", "only for command_features > 0")
 
 
 def test_missing_field(copy: Path) -> None:

@@ -151,13 +151,21 @@ def _composed(model: PCNModel, observation: torch.Tensor, returns: torch.Tensor,
     """The network as its modules compose it (embeddings, fused by product, then the head), before
     any head-specific transform: what `forward`'s spelled-out layers must equal."""
     command = torch.cat((returns, horizon), dim=-1) * model.scaling_factor
+    if model.spec.command_features:
+        projected = (command - model.command_shift) / model.command_scale @ model.command_frequencies
+        command = torch.cat((torch.sin(projected), torch.cos(projected)), dim=-1)
     if model.spec.normalize_observations:
         observation = (observation - model.obs_shift) / model.obs_scale
     return model.head(model.state_embedding(observation) * model.command_embedding(command))
 
 
-@pytest.mark.parametrize(("head", "bins", "normalize"), [("mse", 0, False), ("bins", 5, True), ("mixture", 0, False)])
-def test_forward_equals_its_modules_composed_in_values_and_gradients(head: str, bins: int, normalize: bool) -> None:
+@pytest.mark.parametrize(
+    ("head", "bins", "normalize", "features"),
+    [("mse", 0, False, 0), ("bins", 5, True, 0), ("mixture", 0, False, 0), ("bins", 5, False, 7)],
+)
+def test_forward_equals_its_modules_composed_in_values_and_gradients(
+    head: str, bins: int, normalize: bool, features: int
+) -> None:
     spec = ModelSpec(
         obs_dim=6,
         action_dim=2,
@@ -169,12 +177,17 @@ def test_forward_equals_its_modules_composed_in_values_and_gradients(head: str, 
         action_bins=bins,
         action_components=3 if head == "mixture" else 0,
         normalize_observations=normalize,
+        command_features=features,
+        command_feature_scale=2.0 if features else 0.0,
     )
     torch.manual_seed(1)
     model = PCNModel(spec, np.array([0.1, 0.2, 0.3, 0.05]), -np.ones(2, np.float32), np.ones(2, np.float32))
     if normalize:
         model.obs_shift.uniform_(-1.0, 1.0)
         model.obs_scale.uniform_(0.5, 2.0)
+    if features:
+        model.command_shift.uniform_(-1.0, 1.0)
+        model.command_scale.uniform_(0.5, 2.0)
     inputs = (torch.randn(64, 6), torch.randn(64, 3) * 10, torch.rand(64, 1) * 100)
     weights = torch.randn(64, spec.output_dim)
 
@@ -191,3 +204,122 @@ def test_forward_equals_its_modules_composed_in_values_and_gradients(head: str, 
     assert all(torch.equal(g, e) for g, e in zip(grads, expected_grads, strict=True))
     with torch.inference_mode():
         assert torch.equal(model(*inputs).reshape(64, -1), expected)
+
+
+def _feature_model(frequencies: list[list[float]], hidden: int = 2) -> PCNModel:
+    """An mse model whose command features are given and whose layers pass the command embedding
+    through: state embedding 1 (saturated sigmoid), identity hidden and output layers."""
+    spec = ModelSpec(
+        obs_dim=1,
+        action_dim=hidden,
+        reward_dim=1,
+        hidden_dim=hidden,
+        continuous=True,
+        tanh_output=False,
+        command_features=len(frequencies[0]),
+        command_feature_scale=1.0,
+    )
+    model = PCNModel(spec, np.array([1.0, 1.0]))
+    with torch.no_grad():
+        model.command_frequencies.copy_(torch.tensor(frequencies))
+        model.state_embedding[0].weight.zero_()
+        model.state_embedding[0].bias.fill_(100.0)
+        for layer in (model.command_embedding[0], model.head[0], model.head[2]):
+            layer.weight.copy_(torch.eye(hidden, layer.in_features))
+            layer.bias.zero_()
+    return model
+
+
+def test_command_features_are_sin_and_cos_of_the_standardised_command_projected() -> None:
+    # one feature of frequency pi/2 on the return, none on the horizon: the embedding's input is
+    # (sin, cos) of pi/2 times the standardised return, whatever the horizon
+    model = _feature_model([[np.pi / 2], [0.0]])
+    sigmoid = 1.0 / (1.0 + np.exp(-1.0))
+    with torch.no_grad():
+        at_one = model(torch.zeros(1, 1), torch.tensor([[1.0]]), torch.tensor([[7.0]]))
+        at_zero = model(torch.zeros(1, 1), torch.tensor([[0.0]]), torch.tensor([[300.0]]))
+        model.command_shift.copy_(torch.tensor([3.0, 0.0]))
+        model.command_scale.copy_(torch.tensor([2.0, 1.0]))
+        shifted = model(torch.zeros(1, 1), torch.tensor([[5.0]]), torch.tensor([[1.0]]))  # (5 - 3) / 2 = 1
+    np.testing.assert_allclose(at_one.numpy(), [[sigmoid, 0.5]], atol=1e-6)  # sin 1 -> 1, cos -> 0
+    np.testing.assert_allclose(at_zero.numpy(), [[0.5, sigmoid]], atol=1e-6)  # sin 0 -> 0, cos -> 1
+    np.testing.assert_allclose(shifted.numpy(), at_one.numpy(), atol=1e-6)
+
+
+def test_command_statistics_are_the_scaled_commands_mean_and_spread() -> None:
+    spec = ModelSpec(2, 1, 2, 8, True, False, command_features=4, command_feature_scale=3.0)
+    model = PCNModel(spec, np.array([0.1, 1.0, 0.01]))
+    returns = np.array([[10.0, 5.0], [30.0, 5.0]])
+    model.set_command_statistics(returns, np.array([100.0, 300.0]))
+    np.testing.assert_allclose(model.command_shift.numpy(), [2.0, 5.0, 2.0], rtol=1e-6)
+    # the second objective never varies: it is shifted, not divided by a zero spread
+    np.testing.assert_allclose(model.command_scale.numpy(), [1.0, 1.0, 1.0], rtol=1e-6)
+    model.set_command_statistics(np.array([[0.0, 0.0], [40.0, 2.0]]), np.array([0.0, 400.0]))
+    np.testing.assert_allclose(model.command_scale.numpy(), [2.0, 1.0, 2.0], rtol=1e-6)
+    assert model.command_frequencies.shape == (3, 4)
+    assert model.command_embedding[0].in_features == 8  # sin and cos of 4 projections
+    with pytest.raises(ValueError, match="without command features"):
+        PCNModel(ModelSpec(2, 1, 2, 8, True, False), np.ones(3)).set_command_statistics(returns, np.ones(2))
+
+
+def test_command_features_frequencies_follow_the_seed() -> None:
+    spec = ModelSpec(2, 1, 2, 8, True, False, command_features=16, command_feature_scale=3.0)
+    a, b, c = (PCNModel(spec, np.ones(3), feature_seed=seed) for seed in (0, 0, 1))
+    assert torch.equal(a.command_frequencies, b.command_frequencies)
+    assert not torch.equal(a.command_frequencies, c.command_frequencies)
+    # drawn N(0, scale^2): 48 draws of standard deviation 3
+    assert 2.0 < float(a.command_frequencies.std()) < 4.0
+
+
+def test_command_features_spec_is_checked() -> None:
+    with pytest.raises(ValueError, match="command_features must be in"):
+        ModelSpec(2, 1, 2, 8, True, False, command_features=-1)
+    with pytest.raises(ValueError, match="command_feature_scale must be in"):
+        ModelSpec(2, 1, 2, 8, True, False, command_features=4, command_feature_scale=0.0)
+    with pytest.raises(ValueError, match="command_feature_scale must be in"):
+        ModelSpec(2, 1, 2, 8, True, False, command_features=4, command_feature_scale=float("nan"))
+    with pytest.raises(ValueError, match="only for command_features > 0"):
+        ModelSpec(2, 1, 2, 8, True, False, command_feature_scale=3.0)
+
+
+def _fit_close_commands(features: int, updates: int = 200) -> int:
+    """Sixteen commands 0.02 apart (scaled), all from one observation, each asking a different one of
+    four bins: how many the greedy head gets right after `updates` Adam steps on them."""
+    spec = ModelSpec(
+        obs_dim=3,
+        action_dim=1,
+        reward_dim=2,
+        hidden_dim=64,
+        continuous=True,
+        tanh_output=False,
+        action_head="bins",
+        action_bins=4,
+        quantized=True,
+        command_features=features,
+        command_feature_scale=3.0 if features else 0.0,
+    )
+    torch.manual_seed(0)
+    model = PCNModel(spec, np.array([0.01, 0.01, 0.001]), -np.ones(1, np.float32), np.ones(1, np.float32))
+    returns = np.column_stack([100.0 + 2.0 * np.arange(16), np.full(16, 50.0)]).astype(np.float32)
+    horizons = np.full(16, 200.0, np.float32)
+    if features:
+        model.set_command_statistics(returns, horizons)
+    targets = torch.as_tensor(model.bin_values[0][torch.arange(16) % 4].reshape(-1, 1))
+    obs = torch.zeros(16, 3)
+    r, h = torch.as_tensor(returns), torch.as_tensor(horizons).reshape(-1, 1)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    for _ in range(updates):
+        loss = model.loss(model(obs, r, h), targets)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        return int((model.greedy(model(obs, r, h)) == targets).sum())
+
+
+def test_command_features_tell_apart_commands_the_linear_embedding_blurs() -> None:
+    # the deterministic lander's front in small: one start state, commands a few hundredths apart in
+    # the network's input, each its own episode's action; the features separate them, the linear
+    # embedding of the thesis, given the same steps, does not
+    assert _fit_close_commands(features=32) == 16
+    assert _fit_close_commands(features=0) <= 8

@@ -710,3 +710,35 @@ def test_a_decaying_learning_rate_is_stepped_with_and_logged_every_iteration() -
     assert all(logged == used for _, logged, used in seen)
     assert rates[0] < 0.01 and rates[-1] > 0.0
     trainer.close()
+
+
+def test_command_features_are_standardised_by_the_warm_up_commands_and_saved(tmp_path: Path) -> None:
+    """With command features the trainer fixes their standardisation to the warm-up episodes'
+    commands (every step's return-to-go and horizon, scaled), in the acting average too; the
+    checkpoint (format 3) carries features, statistics and frequencies, and acts as the trainer."""
+    trainer = tiny_trainer(steps=0, command_features=16, ema_decay=0.5)
+    trainer.train()  # warm-up only
+    assert trainer.acting_model is not trainer.model
+    episodes = trainer.buffer.episodes
+    returns = np.concatenate([e.returns_to_go for e in episodes])
+    horizons = np.concatenate([np.arange(e.length, 0, -1) for e in episodes])
+    scaled = np.column_stack([returns, horizons]) * np.asarray(trainer.config.scaling_factor)
+    for model in (trainer.model, trainer.acting_model):
+        np.testing.assert_allclose(model.command_shift.numpy(), scaled.mean(axis=0), rtol=1e-5)
+        np.testing.assert_allclose(model.command_scale.numpy(), scaled.std(axis=0), rtol=1e-5)
+    assert np.all(scaled.std(axis=0) > 0.01)  # CCDST's warm-up varies in time, treasure and horizon
+    other = tiny_trainer(steps=0, seed=1, command_features=16)
+    assert not torch.equal(other.model.command_frequencies, trainer.model.command_frequencies)
+    other.close()
+
+    loaded = load_checkpoint(trainer.save(tmp_path / "features"))
+    assert loaded.meta.format_version == 3
+    assert (loaded.meta.model.command_features, loaded.meta.model.command_feature_scale) == (16, 3.0)
+    assert torch.equal(loaded.policy.model.command_frequencies, trainer.acting_model.command_frequencies)
+    assert torch.equal(loaded.policy.model.command_shift, trainer.acting_model.command_shift)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 4, (32, 2)).astype(np.float32)
+    desired = np.column_stack([-rng.integers(1, 7, 32), rng.uniform(0, 6, 32)]).astype(np.float32)
+    horizon = rng.integers(1, 7, 32).astype(np.float32)
+    np.testing.assert_array_equal(loaded.policy.act(obs, desired, horizon), trainer.policy.act(obs, desired, horizon))
+    trainer.close()
