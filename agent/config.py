@@ -420,6 +420,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         # landing commands repeated 21% against 3.3%, 118 landings on the settled fronts against 66
         # (docs/results.md, "Holding the mix's draw"). The feedback policies are redrawn as often.
         "noise_hold": 16,
+        # Every episode starts from one state, so the front's episodes differ at first by their commands
+        # alone, a few hundredths apart in the scaled input; the linear command embedding hardly tells
+        # them apart (a median 4-9% of a front episode's steps repeated under teacher forcing) and the
+        # network repeated 0.20 of the buffer's commands. Random Fourier features of the command (128,
+        # frequencies of standard deviation 10 per standard deviation of the warm-up commands) repeat
+        # 0.825 on seeds 0-9 and 0.80 on 13-22 (chosen on seeds 10-12, scale 10 against 3; higher on all
+        # twenty), every front still landing, the settled expected utility level (77.3 against 77.4), but
+        # fewer landings on the settled fronts (64 against 95; docs/results.md, "Command features").
+        "command_features": 128,
+        "command_feature_scale": 10.0,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
         "exploration_cutoff": 300_000,
@@ -507,7 +517,17 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
         for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
-        if name not in ("settle_rounds", "settle_horizons", "noise_hold", "feedback_gain")
+        # the command features recall episodes from one start state, which a random start does not have
+        # (not measured on this variant)
+        if name
+        not in (
+            "settle_rounds",
+            "settle_horizons",
+            "noise_hold",
+            "feedback_gain",
+            "command_features",
+            "command_feature_scale",
+        )
     },
     "noise_strategy": "mix",
     "eval_every": 20_000,

@@ -91,8 +91,11 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
         "noise_strategy",
         "noise_hold",
         "feedback_gain",
+        "command_features",
+        "command_feature_scale",
     }
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
+    assert (stochastic["command_features"], deterministic["command_features"]) == (0, 128)
     assert (stochastic["noise_strategy"], deterministic["noise_strategy"]) == ("mix", "feedback")
     assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
