@@ -184,6 +184,12 @@ class EpisodeBuffer:
         lengths = [e.length for e in self.episodes]
         return [self.episodes[i] for i in distinct_non_dominated(self.returns(), lengths)]
 
+    def steps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every stored step's observation, action, return-to-go and horizon (cached until the buffer
+        changes): what training feeds the network."""
+        observations, actions, rtg, horizons = self._flatten()[2:]
+        return observations, actions, rtg, horizons
+
     def _flatten(self) -> tuple[np.ndarray, ...]:
         if self._flat is None:
             lengths = np.array([e.length for e in self.episodes])

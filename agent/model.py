@@ -298,10 +298,9 @@ class PCNModel(nn.Module):
         (a dimension that does not vary keeps scale 1)."""
         if not self.spec.normalize_observations:
             raise ValueError("this model was built without observation normalisation")
-        data = np.asarray(observations, dtype=np.float64).reshape(-1, self.spec.obs_dim)
-        std = data.std(axis=0)
-        self.obs_shift.copy_(torch.as_tensor(data.mean(axis=0), dtype=torch.float32))
-        self.obs_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
+        _set_shift_and_scale(
+            self.obs_shift, self.obs_scale, np.asarray(observations, np.float64).reshape(-1, self.spec.obs_dim)
+        )
 
     @torch.no_grad()
     def set_command_statistics(self, desired_returns: np.ndarray, desired_horizons: np.ndarray) -> None:
@@ -312,9 +311,7 @@ class PCNModel(nn.Module):
         commands = np.concatenate(
             (np.asarray(desired_returns, np.float64), np.asarray(desired_horizons, np.float64).reshape(-1, 1)), axis=1
         ) * self.scaling_factor.numpy().astype(np.float64)
-        std = commands.std(axis=0)
-        self.command_shift.copy_(torch.as_tensor(commands.mean(axis=0), dtype=torch.float32))
-        self.command_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
+        _set_shift_and_scale(self.command_shift, self.command_scale, commands)
 
     @torch.no_grad()
     def act(self, observation: np.ndarray, desired_return: np.ndarray, desired_horizon: np.ndarray) -> np.ndarray:
@@ -327,6 +324,14 @@ class PCNModel(nn.Module):
         if self.spec.continuous:
             return self.greedy(out).numpy()
         return out.argmax(dim=-1).numpy()
+
+
+def _set_shift_and_scale(shift: torch.Tensor, scale: torch.Tensor, data: np.ndarray) -> None:
+    """Set `shift` and `scale` to the columns' mean and standard deviation (a column that does not
+    vary keeps scale 1)."""
+    std = data.std(axis=0)
+    shift.copy_(torch.as_tensor(data.mean(axis=0), dtype=torch.float32))
+    scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0), dtype=torch.float32))
 
 
 class ActingPolicy(Protocol):

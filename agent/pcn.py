@@ -606,7 +606,7 @@ class PCNTrainer:
 
     def _fix_observation_statistics(self) -> None:
         """Normalise observations by the warm-up episodes' statistics, in both networks."""
-        observations = np.concatenate([e.observations for e in self.buffer.episodes])
+        observations = self.buffer.steps()[0]
         self.model.set_observation_statistics(observations)
         if self.acting_model is not self.model:
             self.acting_model.set_observation_statistics(observations)
@@ -614,9 +614,7 @@ class PCNTrainer:
     def _fix_command_statistics(self) -> None:
         """Standardise the command features' input by the warm-up episodes' commands (every step's
         return-to-go and horizon, as training feeds them), in both networks."""
-        episodes = self.buffer.episodes
-        returns = np.concatenate([e.returns_to_go for e in episodes])
-        horizons = np.concatenate([np.arange(e.length, 0, -1, dtype=np.float32) for e in episodes])
+        _, _, returns, horizons = self.buffer.steps()
         for model in {id(m): m for m in (self.model, self.acting_model)}.values():
             model.set_command_statistics(returns, horizons)
 
