@@ -430,6 +430,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         # fewer landings on the settled fronts (64 against 95; docs/results.md, "Command features").
         "command_features": 128,
         "command_feature_scale": 10.0,
+        # With the features the network can fit its front's episodes, so polishing on them before each
+        # evaluation (the mountain car preset's option, which the linear embedding could not use here)
+        # repeats them: 500 steps an evaluation deliver a median 1.00 of the buffer's commands over
+        # seeds 0-9 and 13-22 (0.90-1.00; the features alone 0.825), every front landing, more landings
+        # on the settled fronts (72 against 64), settled expected utility level (median 78.2 against
+        # 77.3, higher on 11 seeds of 20), for about 1.25x the wall time (docs/results.md, "Command
+        # features", polishing).
+        "polish_updates": 500,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
         "exploration_cutoff": 300_000,
@@ -517,8 +525,8 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
     **{
         name: value
         for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
-        # the command features recall episodes from one start state, which a random start does not have
-        # (not measured on this variant)
+        # the command features and polishing recall episodes from one start state, which a random start
+        # does not have (not measured on this variant)
         if name
         not in (
             "settle_rounds",
@@ -527,6 +535,7 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
             "feedback_gain",
             "command_features",
             "command_feature_scale",
+            "polish_updates",
         )
     },
     "noise_strategy": "mix",

@@ -93,9 +93,11 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
         "feedback_gain",
         "command_features",
         "command_feature_scale",
+        "polish_updates",
     }
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
     assert (stochastic["command_features"], deterministic["command_features"]) == (0, 128)
+    assert (stochastic["polish_updates"], deterministic["polish_updates"]) == (0, 500)
     assert (stochastic["noise_strategy"], deterministic["noise_strategy"]) == ("mix", "feedback")
     assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
