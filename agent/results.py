@@ -41,7 +41,8 @@ ALGORITHM_LABELS = {
     "pcn-300k": "pcn-explorer PCN, 300k steps, evaluating every 20,000 (the lander preset until 2026-12-24)",
     "pcn-300k-ev10": "pcn-explorer PCN, 300k steps, evaluating every 10,000, a fresh draw every step",
     "pcn-300k-hold16": "pcn-explorer PCN, 300k steps, every 10,000, the draw held 16 steps (a preset of 2026-12-24)",
-    "pcn-300k-feedback16": "pcn-explorer PCN, 300k steps, every 10,000, feedback policies 16 steps each (the preset)",
+    "pcn-300k-feedback16": "pcn-explorer PCN, 300k steps, every 10,000, feedback policies 16 steps each (2026-12-24)",
+    "pcn-300k-features": "pcn-explorer PCN, 300k steps, every 10,000, command features and polishing (the preset)",
     "capql-300k": "CAPQL, 300k steps",
     "morl-pcn-300k": "morl-baselines PCN, 300k steps",
     # CAPQL again once every generator it draws from is seeded (2026-12-22): a run that repeats
