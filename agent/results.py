@@ -44,6 +44,8 @@ ALGORITHM_LABELS = {
     "pcn-300k-feedback16": "pcn-explorer PCN, 300k steps, every 10,000, feedback policies 16 steps each (2026-12-24)",
     "pcn-300k-features": "pcn-explorer PCN, 300k steps, every 10,000, command features and polishing (the preset)",
     "capql-300k": "CAPQL, 300k steps",
+    # the lander preset since 2026-12-25 at the comparison's 100k (the "pcn" lander files are the 2026-12-21 preset's)
+    "pcn-100k-features": "pcn-explorer PCN, command features and polishing (the lander preset now)",
     "morl-pcn-300k": "morl-baselines PCN, 300k steps",
     # CAPQL again once every generator it draws from is seeded (2026-12-22): a run that repeats
     "capql-seeded": "CAPQL, every generator seeded (2026-12-22)",
