@@ -435,7 +435,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         # repeats them: 500 steps an evaluation deliver a median 1.00 of the buffer's commands over
         # seeds 0-9 and 13-22 (0.90-1.00; the features alone 0.825), every front landing, more landings
         # on the settled fronts (72 against 64), settled expected utility level (median 78.2 against
-        # 77.3, higher on 11 seeds of 20), for about 1.25x the wall time (docs/results.md, "Command
+        # 77.3, higher on 11 seeds of 20), for 500 gradient steps an evaluation (docs/results.md, "Command
         # features", polishing).
         "polish_updates": 500,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
