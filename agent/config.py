@@ -89,6 +89,11 @@ class PCNConfig:
     return of a front episode, a deterministic environment repeats it only where the network
     reproduces that episode's actions step after step; these steps fit them closely, so the evaluated
     (and kept, and saved) network delivers the front it shows."""
+    polish_copy: bool = False
+    """Polish a copy of the network rather than the training network: each evaluation's polishing
+    starts from the training weights, is evaluated (and kept, and saved if it is the last), and
+    training resumes from the weights and optimiser state it had, drawing its batches as if nothing
+    had been polished, so what the run collects is the unpolished run's (needs `polish_updates`)."""
     polish_sample_by: SampleBy = "step"
     """How polishing draws from the front's episodes: "step" (every stored step equally likely, so a
     long episode weighs by its length) or "episode" (each episode equally likely, then a step in it,
@@ -280,6 +285,8 @@ class PCNConfig:
             raise ValueError("noise_hold_until ends a hold, so it needs noise_hold > 1")
         if self.polish_updates < 0:
             raise ValueError(f"polish_updates must be >= 0, got {self.polish_updates}")
+        if self.polish_copy and not self.polish_updates:
+            raise ValueError("polish_copy needs polish_updates > 0")
         if self.settle_rounds < 0:
             raise ValueError(f"settle_rounds must be >= 0, got {self.settle_rounds}")
         if self.settle_horizons < 0:

@@ -54,6 +54,16 @@ class _Snapshot:
     points: list[dict[str, Any]]
 
 
+@dataclass
+class _TrainingState:
+    """The training network before a `polish_copy` evaluation polished it: the weights of each distinct
+    network (the training one, and the moving average that acts if there is one) and the optimiser's
+    moments and step counts."""
+
+    weights: list[list[torch.Tensor]]
+    moments: list[list[torch.Tensor]]
+
+
 KEEP_BY_FIDELITY_MARGIN = 0.01
 """keep_best_by "fidelity" chooses among the evaluations within this share of the best hypervolume."""
 
@@ -123,6 +133,10 @@ class PCNTrainer:
         # Evaluation seeds come from a child of the one generator, so evaluating more or less often
         # does not change what training sees.
         self.eval_rng = self.rng.spawn(1)[0]
+        # Polishing a copy draws its batches from a generator of its own, so training's draws are the
+        # unpolished run's; polishing the training network draws from training's, as it always did.
+        self.polish_rng = self.rng.spawn(1)[0] if config.polish_copy else self.rng
+        self._unpolished: _TrainingState | None = None
 
         self.num_envs = config.num_step_episodes
         self.envs = [make_env(config.env_id, config.env_kwargs) for _ in range(self.num_envs)]
@@ -402,7 +416,33 @@ class PCNTrainer:
     def polish_batch(self) -> Batch:
         """A batch of the front's episodes alone, drawn as `polish_sample_by` says."""
         by_step = self.config.polish_sample_by == "step"
-        return self.buffer.sample(self.config.batch_size, self.rng, by_step=by_step, front_fraction=1.0)
+        return self.buffer.sample(self.config.batch_size, self.polish_rng, by_step=by_step, front_fraction=1.0)
+
+    def _training_state(self) -> _TrainingState:
+        """A copy of what gradient steps change: both networks' weights and the optimiser's moments."""
+        models = {id(m): m for m in (self.model, self.acting_model)}.values()
+        optimizer = self.optimizer
+        moments = [optimizer.exp_avgs, optimizer.exp_avg_sqs, optimizer.steps]
+        return _TrainingState(
+            [[t.detach().clone() for t in m.state_dict().values()] for m in models],
+            [[t.clone() for t in group] for group in moments],
+        )
+
+    def resume_training(self) -> None:
+        """After an evaluation that polished a copy (`polish_copy`), put back the training network and
+        optimiser state it started from; nothing otherwise."""
+        state, self._unpolished = self._unpolished, None
+        if state is None:
+            return
+        models = {id(m): m for m in (self.model, self.acting_model)}.values()
+        optimizer = self.optimizer
+        moments = [optimizer.exp_avgs, optimizer.exp_avg_sqs, optimizer.steps]
+        with torch.no_grad():
+            for model, saved in zip(models, state.weights, strict=True):
+                for tensor, value in zip(model.state_dict().values(), saved, strict=True):
+                    tensor.copy_(value)
+            for group, saved in zip(moments, state.moments, strict=True):
+                torch._foreach_copy_(group, saved)
 
     def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """One command per environment, or one for all of them (the original PCN) if so configured."""
@@ -455,6 +495,9 @@ class PCNTrainer:
         """
         commands = self.evaluation_commands()
         if self.config.polish_updates and self.restored is None:
+            if self.config.polish_copy:
+                self.resume_training()  # each evaluation polishes the training network's copy
+                self._unpolished = self._training_state()
             for _ in range(self.config.polish_updates):
                 self.update(polish=True)
         # The collection environments are idle between iterations: the rollouts run as many at a time
@@ -541,6 +584,7 @@ class PCNTrainer:
             while self.global_step < config.total_timesteps and not self.stop_requested:
                 iteration_start = time.perf_counter()
                 steps_before = self.global_step
+                self.resume_training()  # the polished copy was evaluated; training goes on from its own weights
                 self.optimizer.lr = self.learning_rate()
                 losses = [self.update() for _ in range(config.num_model_updates)]
                 commands = self.next_commands()

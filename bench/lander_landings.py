@@ -46,12 +46,16 @@ def run(
     fields.update(overrides or {})  # --set exploration_cutoff=... as well as --exploration-cutoff
     config = preset_config(ENV_ID, total_timesteps=steps, seed=seed, eval_every=eval_every, **fields)
     trainer = PCNTrainer(config, callbacks=[Evaluations()])
-    collected = [0]
+    collected = [0, 0]  # landing episodes collected: all, and those after the first evaluation
     add = trainer.buffer.add
 
     def counting_add(observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray, step: int):  # type: ignore[no-untyped-def]
         episode = add(observations, actions, rewards, step)
-        collected[0] += int(episode.episode_return[0] > 0)
+        landed = int(episode.episode_return[0] > 0)
+        collected[0] += landed
+        # up to the first evaluation the network is the same whatever evaluation does (polishing,
+        # settling); after it, what the run explores can differ
+        collected[1] += landed * bool(landings_along)
         return episode
 
     trainer.buffer.add = counting_add  # type: ignore[method-assign]
@@ -60,6 +64,7 @@ def run(
     row = {
         "episodes": float(trainer.episodes_seen),
         "collected": float(collected[0]),
+        "collected_after": float(collected[1]),
         "buffer": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.episodes)),
         "commands": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.non_dominated())),
         "greedy": float(sum(p["achieved_return"][0] > 0 for p in result.front_points)),
@@ -90,13 +95,14 @@ def main(argv: list[str] | None = None) -> int:
 
     overrides = parse_pcn_overrides(args.set)
     print(
-        "seed  episodes  landed while training  in the buffer  among the commands  greedy landings  "
-        "evaluations landing  hypervolume  EU  fidelity (buffer's)  seconds"
+        "seed  episodes  landed while training (after the first evaluation)  in the buffer  among the commands  "
+        "greedy landings  evaluations landing  hypervolume  EU  fidelity (buffer's)  seconds"
     )
     for seed in (int(s) for s in args.seeds.split(",")):
         r = run(seed, args.steps, args.exploration_cutoff, args.eval_every, overrides)
         print(
-            f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f}  {r['buffer']:>13.0f}  "
+            f"{seed:>4}  {r['episodes']:>8.0f}  {r['collected']:>21.0f} ({r['collected_after']:.0f})  "
+            f"{r['buffer']:>13.0f}  "
             f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  "
             f"{r['evaluations_landing']:>10.0f} of {r['evaluations']:<6.0f}  {r['hypervolume']:.4g}  "
             f"{r['expected_utility']:.1f}  {r['fidelity']:.2f} ({r['buffer_fidelity']:.2f})  {r['seconds']:.0f}",

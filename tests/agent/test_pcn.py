@@ -116,6 +116,64 @@ def test_polishing_fits_the_front_before_each_evaluation_and_delivers_more_of_it
     assert fidelity1 > fidelity0
 
 
+def _weights(model: torch.nn.Module) -> list[torch.Tensor]:
+    return [t.detach().clone() for t in model.state_dict().values()]
+
+
+@pytest.mark.parametrize("ema_decay", [0.0, 0.75])
+def test_polishing_a_copy_evaluates_it_and_puts_the_training_state_back(ema_decay: float) -> None:
+    # the same seed, buffer and first updates; one trainer polishes a copy, the other does not polish
+    plain = fixed_random_buffer_trainer(100, ema_decay=ema_decay)
+    copied = fixed_random_buffer_trainer(100, ema_decay=ema_decay, polish_updates=400, polish_copy=True)
+    before = _front_error(copied)
+    networks = (copied.model, copied.acting_model)
+    weights = [_weights(m) for m in networks]
+    moments = [t.clone() for t in copied.optimizer.exp_avg_sqs + copied.optimizer.steps]
+    plain_metrics, _ = plain.evaluate()
+    metrics, _ = copied.evaluate()
+    # the evaluated network is the polished one, as when the training network is polished
+    assert _front_error(copied) < 0.2 * before
+    assert not all(torch.equal(a, b) for a, b in zip(_weights(copied.acting_model), weights[1], strict=True))
+    if not ema_decay:  # measured: 2 of 5 commands delivered, then 3 (a moving average follows more slowly)
+        assert metrics["fidelity"] > plain_metrics["fidelity"]
+    copied.resume_training()
+    for network, saved in zip(networks, weights, strict=True):
+        assert all(torch.equal(a, b) for a, b in zip(_weights(network), saved, strict=True))
+    assert all(torch.equal(a, b) for a, b in zip(copied.optimizer.exp_avg_sqs + copied.optimizer.steps, moments))
+    # and training goes on as the unpolished trainer's: the same batches, the same steps
+    for _ in range(3):
+        assert copied.update() == plain.update()
+    assert all(torch.equal(a, b) for a, b in zip(_weights(copied.acting_model), _weights(plain.acting_model)))
+    plain.close()
+    copied.close()
+
+
+def test_a_run_polishing_a_copy_collects_what_the_unpolished_run_collects() -> None:
+    # Three runs of one seed with an evaluation every 100 steps: without polishing, polishing the
+    # training network, polishing a copy. The copy's run collects the unpolished run's episodes, step
+    # for step; polishing the training network changes what is collected, so the comparison can fail.
+    runs = {}
+    for name, fields in (
+        ("plain", {}),
+        ("training", {"polish_updates": 50}),
+        ("copy", {"polish_updates": 50, "polish_copy": True}),
+    ):
+        trainer = tiny_trainer(600, eval_every=100, **fields)
+        result = trainer.train()
+        episodes = [(e.episode_return.tolist(), e.actions.tolist()) for e in trainer.buffer.episodes]
+        runs[name] = (trainer.episodes_seen, episodes, result, _weights(trainer.acting_model))
+        trainer.close()
+    assert runs["copy"][:2] == runs["plain"][:2]
+    assert runs["training"][1] != runs["plain"][1]
+    # the run ends on its last evaluation's network, polished, so the saved network is the evaluated one
+    assert not all(torch.equal(a, b) for a, b in zip(runs["copy"][3], runs["plain"][3]))
+
+
+def test_polishing_a_copy_needs_polishing() -> None:
+    with pytest.raises(ValueError, match="polish_copy needs polish_updates"):
+        PCNConfig(env_id="ccdst-v0", polish_copy=True).validate()
+
+
 def test_polishing_draws_by_step_or_by_episode() -> None:
     # A batch's horizons are its steps' steps-to-go: L, L-1, ..., 1 over an episode of length L. By step a
     # long episode weighs by its length; by episode every front episode has the same share of the batch.
