@@ -93,7 +93,10 @@ class PCNConfig:
     """Polish a copy of the network rather than the training network: each evaluation's polishing
     starts from the training weights, is evaluated (and kept, and saved if it is the last), and
     training resumes from the weights and optimiser state it had, drawing its batches as if nothing
-    had been polished, so what the run collects is the unpolished run's (needs `polish_updates`)."""
+    had been polished, so the exploring episodes are the unpolished network's (needs
+    `polish_updates`). Without evaluations charged to the budget the run collects exactly what the
+    unpolished run collects; with them (`keep_best`) the copy's rollouts are charged, so the step
+    count, and with it the noise schedule, moves a little differently from an unpolished run's."""
     polish_sample_by: SampleBy = "step"
     """How polishing draws from the front's episodes: "step" (every stored step equally likely, so a
     long episode weighs by its length) or "episode" (each episode equally likely, then a step in it,

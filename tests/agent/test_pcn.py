@@ -139,11 +139,15 @@ def test_polishing_a_copy_evaluates_it_and_puts_the_training_state_back(ema_deca
     copied.resume_training()
     for network, saved in zip(networks, weights, strict=True):
         assert all(torch.equal(a, b) for a, b in zip(_weights(network), saved, strict=True))
-    assert all(torch.equal(a, b) for a, b in zip(copied.optimizer.exp_avg_sqs + copied.optimizer.steps, moments))
+    assert all(
+        torch.equal(a, b) for a, b in zip(copied.optimizer.exp_avg_sqs + copied.optimizer.steps, moments, strict=True)
+    )
     # and training goes on as the unpolished trainer's: the same batches, the same steps
     for _ in range(3):
         assert copied.update() == plain.update()
-    assert all(torch.equal(a, b) for a, b in zip(_weights(copied.acting_model), _weights(plain.acting_model)))
+    assert all(
+        torch.equal(a, b) for a, b in zip(_weights(copied.acting_model), _weights(plain.acting_model), strict=True)
+    )
     plain.close()
     copied.close()
 
@@ -152,13 +156,15 @@ def test_a_run_polishing_a_copy_collects_what_the_unpolished_run_collects() -> N
     # Three runs of one seed with an evaluation every 100 steps: without polishing, polishing the
     # training network, polishing a copy. The copy's run collects the unpolished run's episodes, step
     # for step; polishing the training network changes what is collected, so the comparison can fail.
+    # Evaluations are not charged here (keep_best charges them, and the polished copy's rollouts have
+    # other lengths, which move the noise schedule, as measured on the lander).
     runs = {}
     for name, fields in (
         ("plain", {}),
         ("training", {"polish_updates": 50}),
         ("copy", {"polish_updates": 50, "polish_copy": True}),
     ):
-        trainer = tiny_trainer(600, eval_every=100, **fields)
+        trainer = tiny_trainer(600, eval_every=100, keep_best=False, **fields)
         result = trainer.train()
         episodes = [(e.episode_return.tolist(), e.actions.tolist()) for e in trainer.buffer.episodes]
         runs[name] = (trainer.episodes_seen, episodes, result, _weights(trainer.acting_model))
@@ -166,7 +172,7 @@ def test_a_run_polishing_a_copy_collects_what_the_unpolished_run_collects() -> N
     assert runs["copy"][:2] == runs["plain"][:2]
     assert runs["training"][1] != runs["plain"][1]
     # the run ends on its last evaluation's network, polished, so the saved network is the evaluated one
-    assert not all(torch.equal(a, b) for a, b in zip(runs["copy"][3], runs["plain"][3]))
+    assert not all(torch.equal(a, b) for a, b in zip(runs["copy"][3], runs["plain"][3], strict=True))
 
 
 def test_polishing_a_copy_needs_polishing() -> None:
