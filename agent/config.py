@@ -445,8 +445,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         # repeats them: 500 steps an evaluation deliver a median 1.00 of the buffer's commands over
         # seeds 0-9 and 13-22 (0.90-1.00; the features alone 0.825), every front landing, more landings
         # on the settled fronts (72 against 64), settled expected utility level (median 78.2 against
-        # 77.3, higher on 11 seeds of 20), for 500 gradient steps an evaluation (docs/results.md, "Command
-        # features", polishing).
+        # 77.3, higher on 11 seeds of 20), for 500 gradient steps an evaluation: 1.23x the wall time of
+        # the features alone, side by side on seeds 0-9. It does not narrow exploration there (63 landing
+        # exploring episodes against 68; polishing a copy instead, `polish_copy`, 50 and fewer landing
+        # evaluations; docs/results.md, "Command features", polishing).
         "polish_updates": 500,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
