@@ -418,13 +418,22 @@ class PCNTrainer:
         by_step = self.config.polish_sample_by == "step"
         return self.buffer.sample(self.config.batch_size, self.polish_rng, by_step=by_step, front_fraction=1.0)
 
-    def _training_state(self) -> _TrainingState:
-        """A copy of what gradient steps change: both networks' weights and the optimiser's moments."""
+    def _trained_tensors(self) -> tuple[list[list[torch.Tensor]], list[list[torch.Tensor]]]:
+        """What gradient steps change, in place: each distinct network's state tensors (the training
+        network, and the moving average if one acts) and the optimiser's moments and step counts."""
         models = {id(m): m for m in (self.model, self.acting_model)}.values()
         optimizer = self.optimizer
-        moments = [optimizer.exp_avgs, optimizer.exp_avg_sqs, optimizer.steps]
+        return [list(m.state_dict().values()) for m in models], [
+            optimizer.exp_avgs,
+            optimizer.exp_avg_sqs,
+            optimizer.steps,
+        ]
+
+    def _training_state(self) -> _TrainingState:
+        """A copy of `_trained_tensors`, to put back after a polished copy is evaluated."""
+        weights, moments = self._trained_tensors()
         return _TrainingState(
-            [[t.detach().clone() for t in m.state_dict().values()] for m in models],
+            [[t.detach().clone() for t in group] for group in weights],
             [[t.clone() for t in group] for group in moments],
         )
 
@@ -434,14 +443,9 @@ class PCNTrainer:
         state, self._unpolished = self._unpolished, None
         if state is None:
             return
-        models = {id(m): m for m in (self.model, self.acting_model)}.values()
-        optimizer = self.optimizer
-        moments = [optimizer.exp_avgs, optimizer.exp_avg_sqs, optimizer.steps]
+        weights, moments = self._trained_tensors()
         with torch.no_grad():
-            for model, saved in zip(models, state.weights, strict=True):
-                for tensor, value in zip(model.state_dict().values(), saved, strict=True):
-                    tensor.copy_(value)
-            for group, saved in zip(moments, state.moments, strict=True):
+            for group, saved in zip(weights + moments, state.weights + state.moments, strict=True):
                 torch._foreach_copy_(group, saved)
 
     def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
