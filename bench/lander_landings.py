@@ -3,7 +3,9 @@
 Trains this PCN with the lander preset for each seed and counts, among the episodes collected
 during training (warm-up and noisy), those that landed (first objective, the landing/crash
 objective, above 0: +100 on landing), those still in the buffer at the end, those among the
-commands evaluation asks for, and the greedy evaluation's landings on those commands.
+commands evaluation asks for, and the greedy evaluation's landings on those commands; and the
+exploring episodes by their command: of those asked for a landing (a desired first objective above
+0) and of the others, how many landed.
 Training is the comparison's (`pcn compare` evaluates with the evaluation generator, which does not
 change training), so the final front is the comparison's for the same seed.
 
@@ -59,12 +61,30 @@ def run(
         return episode
 
     trainer.buffer.add = counting_add  # type: ignore[method-assign]
+    # the exploring episodes by what their command asked: a landing (first objective above 0) or not;
+    # [episodes, of them landed]
+    asked = {True: [0, 0], False: [0, 0]}
+    collect = trainer.collect
+
+    def counting_collect(count: int, commands: tuple[np.ndarray, np.ndarray] | None) -> list[np.ndarray]:
+        returns = collect(count, commands)
+        for desired, achieved in zip(commands[0][:count] if commands is not None else [], returns, strict=False):
+            tally = asked[bool(desired[0] > 0)]
+            tally[0] += 1
+            tally[1] += int(achieved[0] > 0)
+        return returns
+
+    trainer.collect = counting_collect  # type: ignore[method-assign]
     start = time.perf_counter()
     result = trainer.train()
     row = {
         "episodes": float(trainer.episodes_seen),
         "collected": float(collected[0]),
         "collected_after": float(collected[1]),
+        "asked_landing": float(asked[True][0]),
+        "asked_landing_landed": float(asked[True][1]),
+        "asked_other": float(asked[False][0]),
+        "asked_other_landed": float(asked[False][1]),
         "buffer": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.episodes)),
         "commands": float(sum(e.episode_return[0] > 0 for e in trainer.buffer.non_dominated())),
         "greedy": float(sum(p["achieved_return"][0] > 0 for p in result.front_points)),
@@ -96,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     overrides = parse_pcn_overrides(args.set)
     print(
         "seed  episodes  landed while training (after the first evaluation)  in the buffer  among the commands  "
-        "greedy landings  evaluations landing  hypervolume  EU  fidelity (buffer's)  seconds"
+        "greedy landings  evaluations landing  hypervolume  EU  fidelity (buffer's)  seconds  "
+        "asked to land: landed of asked  asked otherwise: landed of asked"
     )
     for seed in (int(s) for s in args.seeds.split(",")):
         r = run(seed, args.steps, args.exploration_cutoff, args.eval_every, overrides)
@@ -105,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['buffer']:>13.0f}  "
             f"{r['commands']:>18.0f}  {r['greedy']:>15.0f}  "
             f"{r['evaluations_landing']:>10.0f} of {r['evaluations']:<6.0f}  {r['hypervolume']:.4g}  "
-            f"{r['expected_utility']:.1f}  {r['fidelity']:.2f} ({r['buffer_fidelity']:.2f})  {r['seconds']:.0f}",
+            f"{r['expected_utility']:.1f}  {r['fidelity']:.2f} ({r['buffer_fidelity']:.2f})  {r['seconds']:.0f}  "
+            f"{r['asked_landing_landed']:.0f} of {r['asked_landing']:.0f}  "
+            f"{r['asked_other_landed']:.0f} of {r['asked_other']:.0f}",
             flush=True,
         )
     return 0
