@@ -54,16 +54,6 @@ class _Snapshot:
     points: list[dict[str, Any]]
 
 
-@dataclass
-class _TrainingState:
-    """The training network before a `polish_copy` evaluation polished it: the weights of each distinct
-    network (the training one, and the moving average that acts if there is one) and the optimiser's
-    moments and step counts."""
-
-    weights: list[list[torch.Tensor]]
-    moments: list[list[torch.Tensor]]
-
-
 KEEP_BY_FIDELITY_MARGIN = 0.01
 """keep_best_by "fidelity" chooses among the evaluations within this share of the best hypervolume."""
 
@@ -136,7 +126,8 @@ class PCNTrainer:
         # Polishing a copy draws its batches from a generator of its own, so training's draws are the
         # unpolished run's; polishing the training network draws from training's, as it always did.
         self.polish_rng = self.rng.spawn(1)[0] if config.polish_copy else self.rng
-        self._unpolished: _TrainingState | None = None
+        # the training network's tensors (`_trained_tensors`) before a polished copy was evaluated
+        self._unpolished: list[list[torch.Tensor]] | None = None
 
         self.num_envs = config.num_step_episodes
         self.envs = [make_env(config.env_id, config.env_kwargs) for _ in range(self.num_envs)]
@@ -418,35 +409,26 @@ class PCNTrainer:
         by_step = self.config.polish_sample_by == "step"
         return self.buffer.sample(self.config.batch_size, self.polish_rng, by_step=by_step, front_fraction=1.0)
 
-    def _trained_tensors(self) -> tuple[list[list[torch.Tensor]], list[list[torch.Tensor]]]:
+    def _trained_tensors(self) -> list[list[torch.Tensor]]:
         """What gradient steps change, in place: each distinct network's state tensors (the training
-        network, and the moving average if one acts) and the optimiser's moments and step counts."""
+        network, and the moving average if one acts), then the optimiser's moments and step counts."""
         models = {id(m): m for m in (self.model, self.acting_model)}.values()
         optimizer = self.optimizer
-        return [list(m.state_dict().values()) for m in models], [
+        return [list(m.state_dict().values()) for m in models] + [
             optimizer.exp_avgs,
             optimizer.exp_avg_sqs,
             optimizer.steps,
         ]
 
-    def _training_state(self) -> _TrainingState:
-        """A copy of `_trained_tensors`, to put back after a polished copy is evaluated."""
-        weights, moments = self._trained_tensors()
-        return _TrainingState(
-            [[t.detach().clone() for t in group] for group in weights],
-            [[t.clone() for t in group] for group in moments],
-        )
-
     def resume_training(self) -> None:
         """After an evaluation that polished a copy (`polish_copy`), put back the training network and
         optimiser state it started from; nothing otherwise."""
-        state, self._unpolished = self._unpolished, None
-        if state is None:
+        saved, self._unpolished = self._unpolished, None
+        if saved is None:
             return
-        weights, moments = self._trained_tensors()
         with torch.no_grad():
-            for group, saved in zip(weights + moments, state.weights + state.moments, strict=True):
-                torch._foreach_copy_(group, saved)
+            for group, values in zip(self._trained_tensors(), saved, strict=True):
+                torch._foreach_copy_(group, values)
 
     def next_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """One command per environment, or one for all of them (the original PCN) if so configured."""
@@ -501,7 +483,7 @@ class PCNTrainer:
         if self.config.polish_updates and self.restored is None:
             if self.config.polish_copy:
                 self.resume_training()  # each evaluation polishes the training network's copy
-                self._unpolished = self._training_state()
+                self._unpolished = [[t.detach().clone() for t in group] for group in self._trained_tensors()]
             for _ in range(self.config.polish_updates):
                 self.update(polish=True)
         # The collection environments are idle between iterations: the rollouts run as many at a time

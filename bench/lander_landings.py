@@ -68,10 +68,11 @@ def run(
 
     def counting_collect(count: int, commands: tuple[np.ndarray, np.ndarray] | None) -> list[np.ndarray]:
         returns = collect(count, commands)
-        for desired, achieved in zip(commands[0][:count] if commands is not None else [], returns, strict=False):
-            tally = asked[bool(desired[0] > 0)]
-            tally[0] += 1
-            tally[1] += int(achieved[0] > 0)
+        if commands is not None:  # the warm-up's random episodes ask nothing
+            for desired, achieved in zip(commands[0][:count], returns, strict=True):
+                tally = asked[bool(desired[0] > 0)]
+                tally[0] += 1
+                tally[1] += int(achieved[0] > 0)
         return returns
 
     trainer.collect = counting_collect  # type: ignore[method-assign]

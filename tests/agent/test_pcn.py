@@ -165,14 +165,14 @@ def test_a_run_polishing_a_copy_collects_what_the_unpolished_run_collects() -> N
         ("copy", {"polish_updates": 50, "polish_copy": True}),
     ):
         trainer = tiny_trainer(600, eval_every=100, keep_best=False, **fields)
-        result = trainer.train()
+        trainer.train()
         episodes = [(e.episode_return.tolist(), e.actions.tolist()) for e in trainer.buffer.episodes]
-        runs[name] = (trainer.episodes_seen, episodes, result, _weights(trainer.acting_model))
+        runs[name] = (trainer.episodes_seen, episodes, _weights(trainer.acting_model))
         trainer.close()
     assert runs["copy"][:2] == runs["plain"][:2]
     assert runs["training"][1] != runs["plain"][1]
     # the run ends on its last evaluation's network, polished, so the saved network is the evaluated one
-    assert not all(torch.equal(a, b) for a, b in zip(runs["copy"][3], runs["plain"][3], strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(runs["copy"][2], runs["plain"][2], strict=True))
 
 
 def test_polishing_a_copy_needs_polishing() -> None:
