@@ -169,6 +169,12 @@ class PCNConfig:
     noise: the greedy policy on its command, as evaluation rolls it out. Their returns are outcomes the
     policy can repeat, so where one of them is non-dominated the front's command for it is one the
     policy delivers, and fitting it fits the policy's own behaviour (0: every episode is noisy)."""
+    noise_ladder: float = 1.0
+    """Spread of the exploring episodes' noise ratios within one collection (continuous actions; 1: one
+    ratio for all). The schedule's ratio is the noisiest episode's; the k-th of the n noisy episodes
+    (k = 0 .. n-1, after the `greedy_episodes`) explores with ratio * ladder^(-k / (n - 1)), so the
+    quietest at 1/ladder of it, as Ape-X spreads its actors' epsilons: a few episodes stay close to
+    the episode their command recalls while the others explore as before."""
     noise_beta: float = 1.0
     """Spectral exponent of coloured noise (1 pink, 2 red, 0 white); used by the pink strategy."""
     noise_hold: int = 1
@@ -282,6 +288,8 @@ class PCNConfig:
             raise ValueError(f"feedback_share applies to the mix strategy only, not {self.noise_strategy!r}")
         if self.noise_hold > 1 and self.noise_strategy not in ("mix", "feedback"):
             raise ValueError(f"noise_hold applies to the mix and feedback strategies only, not {self.noise_strategy!r}")
+        if not (math.isfinite(self.noise_ladder) and 1.0 <= self.noise_ladder <= 1e6):
+            raise ValueError(f"noise_ladder must be in [1, 1e6], got {self.noise_ladder}")
         if self.noise_hold_until < 0:
             raise ValueError(f"noise_hold_until must be >= 0, got {self.noise_hold_until}")
         if self.noise_hold_until > 0 and self.noise_hold == 1:

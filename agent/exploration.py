@@ -3,7 +3,8 @@
 Every strategy acts per action dimension, is scaled by half the action range (so a ratio of 1 spans
 the whole Box), and clips to the bounds (unless the caller asks for the unclipped noisy action: the
 trainer with `clip_targets` off, which clips what the environment is handed itself). The ratio
-decays linearly (appendix A.1): ``max(start * (1 - step / cutoff), floor)``. All randomness comes from the one seeded
+decays linearly (appendix A.1): ``max(start * (1 - step / cutoff), floor)``; with the trainer's
+``noise_ladder`` each episode of a collection gets its own fraction of it. All randomness comes from the one seeded
 ``numpy.random.Generator`` the trainer owns.
 
 Strategies (appendix A.2 and one addition):
@@ -169,7 +170,7 @@ class Exploration:
     def perturb(
         self,
         actions: np.ndarray,
-        ratio: float,
+        ratio: float | np.ndarray,
         env_indices: np.ndarray,
         timesteps: np.ndarray,
         clip: bool = True,
@@ -177,10 +178,12 @@ class Exploration:
     ) -> np.ndarray:
         """Noisy copies of `actions` (rows belong to `env_indices` at their `timesteps`, in
         `observations`, which the feedback strategy needs), clipped to the bounds unless `clip` is
-        False."""
+        False. `ratio` is one for all rows or one per row."""
         actions = np.asarray(actions, dtype=np.float32)
         n = actions.shape[0]
-        if self.strategy == "none" or ratio <= 0.0:
+        if not isinstance(ratio, float | int):  # one per row, broadcast over the action dimensions
+            ratio = np.asarray(ratio, dtype=np.float32).reshape(n, 1)
+        if self.strategy == "none" or np.all(ratio <= 0.0):
             noisy = actions
         elif self.strategy == "mix":
             uniform = self.uniform_actions(n) if self.hold == 1 else self.held_uniform_actions(env_indices, timesteps)

@@ -280,15 +280,22 @@ class PCNTrainer:
             desired_return = np.zeros((count, self.reward_dim), np.float32)
             desired_horizon = np.ones(count, np.float32)
         config = self.config
-        ratio = noise_ratio(
-            self.global_step, config.noise_start, config.exploration_cutoff, config.min_exploration_ratio
+        ratio = self._episode_ratios(
+            count,
+            noise_ratio(self.global_step, config.noise_start, config.exploration_cutoff, config.min_exploration_ratio),
         )
         rewards = np.zeros((count, self.reward_dim), np.float32)
         active = np.arange(count)
         t = 0
         while active.size > 0:
             actions = self._actions(
-                observations[active], active, t, conditioned, desired_return[active], desired_horizon[active], ratio
+                observations[active],
+                active,
+                t,
+                conditioned,
+                desired_return[active],
+                desired_horizon[active],
+                ratio if isinstance(ratio, float) else ratio[active],
             )
             # What the environment executes; the unclipped noisy action stays the target with
             # clip_targets off (it equals the executed one otherwise).
@@ -324,6 +331,20 @@ class PCNTrainer:
         self.buffer.prune()
         return episode_returns
 
+    def _episode_ratios(self, count: int, ratio: float) -> float | np.ndarray:
+        """The noise ratio of each of `count` episodes: `ratio` for all (a float) without a ladder;
+        with `noise_ladder` L > 1, one per environment, the noisy ones (after the `greedy_episodes`)
+        from `ratio` down to `ratio / L` geometrically."""
+        ladder = self.config.noise_ladder
+        if ladder == 1.0:
+            return ratio
+        ratios = np.full(count, ratio, np.float32)
+        first = min(self.config.greedy_episodes, count)
+        noisy = count - first
+        if noisy > 1:
+            ratios[first:] = ratio * ladder ** (-np.arange(noisy) / (noisy - 1))
+        return ratios
+
     def _actions(
         self,
         observations: np.ndarray,
@@ -332,7 +353,7 @@ class PCNTrainer:
         conditioned: bool,
         desired_return: np.ndarray | None,
         desired_horizon: np.ndarray | None,
-        ratio: float,
+        ratio: float | np.ndarray,
     ) -> np.ndarray:
         timesteps = np.full(env_indices.size, t)
         if not conditioned:

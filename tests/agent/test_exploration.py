@@ -241,3 +241,25 @@ def test_feedback_with_hold_draws_a_new_policy_every_hold_steps() -> None:
         np.testing.assert_array_equal(draws[t], draws[0])  # one policy for steps 0-3, the same state
     np.testing.assert_array_equal(draws[7], draws[4])
     assert np.all(draws[4] != draws[0]) and np.all(draws[8] != draws[4])  # new policies at 4 and 8
+
+
+@pytest.mark.parametrize("strategy", ["mix", "feedback", "uniform", "gaussian", "epsilon", "pink"])
+def test_a_ratio_per_row_is_each_rows_scalar_ratio_draw_for_draw(strategy: str) -> None:
+    """`noise_ladder` hands perturb one ratio per row: row i then gets exactly what a scalar ratio
+    r_i would have given it from the same draws (the draws do not depend on the ratio)."""
+    greedy = np.tile([[0.2, 1.5]], (3, 1)).astype(np.float32)
+    ratios = np.array([0.9, 0.3, 0.0], dtype=np.float32)
+    states = np.random.default_rng(1).normal(size=(3, 5)).astype(np.float32)
+    per_row = make(strategy, seed=4)
+    for i in range(3):
+        per_row.start_episode(i)
+    mixed = per_row.perturb(greedy, ratios, np.arange(3), np.zeros(3, int), observations=states)
+    for i, r in enumerate(ratios.tolist()):
+        scalar = make(strategy, seed=4)
+        for j in range(3):
+            scalar.start_episode(j)
+        alone = scalar.perturb(greedy, float(r), np.arange(3), np.zeros(3, int), observations=states)
+        if r > 0:  # a scalar 0 returns before drawing; the per-row call drew for the others
+            np.testing.assert_allclose(mixed[i], alone[i], atol=1e-6)
+    np.testing.assert_array_equal(mixed[2], greedy[2])  # ratio 0: the greedy action itself
+    assert not np.allclose(mixed[0], greedy[0])

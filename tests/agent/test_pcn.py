@@ -526,6 +526,45 @@ def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(10)) >= 8
 
 
+def test_noise_ladder_spreads_the_noisy_episodes_ratios_geometrically() -> None:
+    """Ladder L over n noisy episodes: ratio * L^(-k / (n - 1)), after the greedy ones; 1 keeps the
+    scalar ratio (so a run without a ladder draws and computes exactly as before)."""
+    trainer = tiny_trainer(noise_ladder=16.0, greedy_episodes=2)  # ten environments, eight noisy
+    ratios = trainer._episode_ratios(10, 0.8)
+    np.testing.assert_allclose(ratios[2:], 0.8 * 16.0 ** (-np.arange(8) / 7), rtol=1e-6)
+    assert ratios[2] == pytest.approx(0.8) and ratios[-1] == pytest.approx(0.05)
+    trainer.close()
+    trainer = tiny_trainer()
+    assert trainer._episode_ratios(10, 0.8) == 0.8
+    trainer.close()
+    with pytest.raises(ValueError, match="noise_ladder"):
+        preset_config("ccdst-v0", noise_ladder=0.5).validate()
+
+
+def test_the_quietest_rung_of_a_steep_ladder_collects_its_commands_greedy_rollout() -> None:
+    """Under pure uniform noise (mix, ratio 1) a ladder of 1e6 leaves the last environment a ratio
+    of 1e-6: its episode is evaluation's rollout of its command, while the noisiest ones are not."""
+    from agent.evaluation import run_episode
+
+    trainer = tiny_trainer(noise_strategy="mix", noise_start=1.0, exploration_cutoff=0, noise_ladder=1e6)
+    trainer.collect(trainer.num_envs, commands=None)
+    for _ in range(30):
+        trainer.update()
+    rng = np.random.default_rng(3)
+    n = trainer.num_envs
+    commands = (
+        np.column_stack([-rng.integers(1, 6, n), rng.uniform(1, 6, n)]).astype(np.float32),
+        rng.integers(1, 7, n).astype(np.float32),
+    )
+    returns = trainer.collect(n, commands)
+    expected = [
+        run_episode(trainer.policy, trainer.eval_env, commands[0][i], float(commands[1][i]))[0] for i in range(n)
+    ]
+    trainer.close()
+    np.testing.assert_allclose(returns[-1], expected[-1], atol=1e-4)
+    assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(4)) >= 3
+
+
 def warmed_up_and_recording(
     trainer: PCNTrainer,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], tuple[np.ndarray, np.ndarray]]:
