@@ -458,6 +458,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         # exploring episodes against 68; polishing a copy instead, `polish_copy`, 50 and fewer landing
         # evaluations; docs/results.md, "Command features", polishing).
         "polish_updates": 500,
+        # The network that repeats its front's landings seldom lands once the noise pushes it off one
+        # (asked for a landing, 0.5% of its noisy episodes land). Spreading each collection's noise ratios
+        # from the schedule's down to a third of it (a ladder, as Ape-X spreads its actors' epsilons) keeps
+        # some exploring episodes near what their commands recall: chosen on seeds 10-12 (3 against 10),
+        # then on seeds 0-9 and 13-22 against the preset before: 112 landings on the settled fronts against
+        # 72, landing evaluations 526 against 372 of 600, every front landing, median settled expected
+        # utility 78.6 against 78.2 (higher on 13 of 20; level on 0-9, ahead on 13-22), the buffer's
+        # commands delivered 1.00 at the median as before (docs/results.md, "A ladder of noise ratios").
+        "noise_ladder": 3.0,
         # Decayed within the budget, so the last episodes are 95% policy: at 600k, the cutoff the 100k-step
         # comparison ran with, no seed landed while training; at 300k every seed does.
         "exploration_cutoff": 300_000,
@@ -546,7 +555,7 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
         name: value
         for name, value in PRESETS["mo-lunar-lander-continuous-deterministic-v0"].items()
         # the command features and polishing recall episodes from one start state, which a random start
-        # does not have (not measured on this variant)
+        # does not have, and the noise ladder was chosen with them (none measured on this variant)
         if name
         not in (
             "settle_rounds",
@@ -556,6 +565,7 @@ PRESETS["mo-lunar-lander-continuous-v3"] = {
             "command_features",
             "command_feature_scale",
             "polish_updates",
+            "noise_ladder",
         )
     },
     "noise_strategy": "mix",

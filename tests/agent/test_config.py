@@ -94,10 +94,12 @@ def test_only_deterministic_presets_settle_their_fronts() -> None:
         "command_features",
         "command_feature_scale",
         "polish_updates",
+        "noise_ladder",
     }
     assert (stochastic["eval_every"], deterministic["eval_every"]) == (20_000, 10_000)
     assert (stochastic["command_features"], deterministic["command_features"]) == (0, 128)
     assert (stochastic["polish_updates"], deterministic["polish_updates"]) == (0, 500)
+    assert (stochastic["noise_ladder"], deterministic["noise_ladder"]) == (1.0, 3.0)
     assert (stochastic["noise_strategy"], deterministic["noise_strategy"]) == ("mix", "feedback")
     assert (stochastic["noise_hold"], deterministic["noise_hold"]) == (1, 16)
     assert not preset_config("mo-lunar-lander-continuous-v3").settle_horizons
