@@ -490,39 +490,40 @@ def test_one_command_per_episode_or_one_for_the_whole_iteration() -> None:
         trainer.close()
 
 
+def collected_and_greedy(**overrides: object) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """A CCDST trainer under pure uniform noise (the mix at ratio 1) with `overrides`, warmed up and
+    updated 30 times, collects one episode per environment on seeded commands; returns those episodes'
+    returns and evaluation's greedy rollouts of the same commands (CCDST resets to the origin, so a
+    greedy episode is a function of its command)."""
+    from agent.evaluation import run_episode
+
+    trainer = tiny_trainer(noise_strategy="mix", noise_start=1.0, exploration_cutoff=0, **overrides)
+    trainer.collect(trainer.num_envs, commands=None)
+    for _ in range(30):
+        trainer.update()
+    rng = np.random.default_rng(3)
+    n = trainer.num_envs
+    commands = (
+        np.column_stack([-rng.integers(1, 6, n), rng.uniform(1, 6, n)]).astype(np.float32),
+        rng.integers(1, 7, n).astype(np.float32),
+    )
+    returns = trainer.collect(n, commands)
+    expected = [
+        run_episode(trainer.policy, trainer.eval_env, commands[0][i], float(commands[1][i]))[0] for i in range(n)
+    ]
+    trainer.close()
+    return [np.asarray(r) for r in returns], expected
+
+
 def test_greedy_episodes_are_the_evaluation_rollouts_of_their_commands() -> None:
     """The first `greedy_episodes` environments collect exactly what evaluation would roll out for
     their commands (CCDST resets to the origin, so a greedy episode is a function of its command);
     the others, under pure uniform noise, do not."""
-    from agent.evaluation import run_episode
-
-    def collected(greedy_episodes: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        trainer = tiny_trainer(
-            noise_strategy="mix", noise_start=1.0, exploration_cutoff=0, greedy_episodes=greedy_episodes
-        )
-        trainer.collect(trainer.num_envs, commands=None)
-        for _ in range(30):
-            trainer.update()
-        rng = np.random.default_rng(3)
-        commands = (
-            np.column_stack([-rng.integers(1, 6, trainer.num_envs), rng.uniform(1, 6, trainer.num_envs)]).astype(
-                np.float32
-            ),
-            rng.integers(1, 7, trainer.num_envs).astype(np.float32),
-        )
-        returns = trainer.collect(trainer.num_envs, commands)
-        expected = [
-            run_episode(trainer.policy, trainer.eval_env, commands[0][i], float(commands[1][i]))[0]
-            for i in range(trainer.num_envs)
-        ]
-        trainer.close()
-        return [np.asarray(r) for r in returns], expected
-
-    returns, expected = collected(3)
+    returns, expected = collected_and_greedy(greedy_episodes=3)
     for i in range(3):
         np.testing.assert_allclose(returns[i], expected[i], atol=1e-5)
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(3, 10)) >= 5
-    returns, expected = collected(0)
+    returns, expected = collected_and_greedy(greedy_episodes=0)
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(10)) >= 8
 
 
@@ -544,23 +545,7 @@ def test_noise_ladder_spreads_the_noisy_episodes_ratios_geometrically() -> None:
 def test_the_quietest_rung_of_a_steep_ladder_collects_its_commands_greedy_rollout() -> None:
     """Under pure uniform noise (mix, ratio 1) a ladder of 1e6 leaves the last environment a ratio
     of 1e-6: its episode is evaluation's rollout of its command, while the noisiest ones are not."""
-    from agent.evaluation import run_episode
-
-    trainer = tiny_trainer(noise_strategy="mix", noise_start=1.0, exploration_cutoff=0, noise_ladder=1e6)
-    trainer.collect(trainer.num_envs, commands=None)
-    for _ in range(30):
-        trainer.update()
-    rng = np.random.default_rng(3)
-    n = trainer.num_envs
-    commands = (
-        np.column_stack([-rng.integers(1, 6, n), rng.uniform(1, 6, n)]).astype(np.float32),
-        rng.integers(1, 7, n).astype(np.float32),
-    )
-    returns = trainer.collect(n, commands)
-    expected = [
-        run_episode(trainer.policy, trainer.eval_env, commands[0][i], float(commands[1][i]))[0] for i in range(n)
-    ]
-    trainer.close()
+    returns, expected = collected_and_greedy(noise_ladder=1e6)
     np.testing.assert_allclose(returns[-1], expected[-1], atol=1e-4)
     assert sum(not np.allclose(returns[i], expected[i], atol=1e-3) for i in range(4)) >= 3
 
