@@ -4,7 +4,9 @@ Runs, one after the other in one process, on the deterministic continuous lunar 
 hyperparameters (batch 256, hidden 64, 20 warm-up episodes, 10 episodes and 50 updates per
 iteration, buffer 100, one torch thread, a linear action head trained by MSE as morl-baselines'
 is; `--head preset` gives this PCN the lander preset's quantised bins head instead) and the same
-step budget:
+step budget (every other field the lander preset sets, its command features, polishing on the
+front, noise ladder, settling and the rest, is pinned back to PCNConfig's default, so the network and
+the training timed are morl-baselines' whatever the preset gains; `bench_fields`):
 
 1. random-action stepping of the environment (the ceiling for any learner);
 2. this PCN (`agent.pcn.PCNTrainer`; one evaluation at the end, included in the time);
@@ -47,6 +49,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -89,27 +92,37 @@ def random_stepping(steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def bench_fields(steps: int, seed: int) -> dict[str, Any]:
+    """This PCN's configuration in the runs: the hyperparameters above, morl-baselines' noise (a
+    Gaussian of 0.1, never decayed), sampling and evaluation, and every other field the lander preset
+    sets back at PCNConfig's default, so the network timed is morl-baselines' (its linear command
+    embedding, no polishing, no noise ladder, no settling) whatever the preset gains."""
+    from agent.config import PRESETS, PCNConfig
+
+    named: dict[str, Any] = {
+        "total_timesteps": steps,
+        "seed": seed,
+        "eval_every": 0,
+        "max_return": MAX_RETURN,
+        "scaling_factor": SCALING,
+        "noise_strategy": "gaussian",
+        "noise_start": 0.1,
+        "exploration_cutoff": 0,
+        "sample_by": "episode",  # as morl-baselines' PCN samples
+        "torch_threads": 1,
+        **HYPER,
+        **HEAD,
+    }
+    defaults = PCNConfig(env_id=ENV_ID)
+    pinned = {name: getattr(defaults, name) for name in PRESETS.get(ENV_ID, {}) if name not in named}
+    return {**pinned, **named}
+
+
 def this_pcn(steps: int, seed: int) -> float:
     from agent.config import preset_config
     from agent.pcn import PCNTrainer
 
-    config = preset_config(
-        ENV_ID,
-        total_timesteps=steps,
-        seed=seed,
-        eval_every=0,
-        max_return=MAX_RETURN,
-        scaling_factor=SCALING,
-        noise_strategy="gaussian",
-        noise_start=0.1,
-        exploration_cutoff=0,
-        sample_by="episode",  # as morl-baselines' PCN samples, whatever the preset says
-        front_fraction=0.0,
-        settle_rounds=0,  # the preset settles its front after training; morl-baselines' PCN does not
-        torch_threads=1,
-        **HYPER,
-        **HEAD,
-    )
+    config = preset_config(ENV_ID, **bench_fields(steps, seed))
     trainer = PCNTrainer(config)
     start = time.perf_counter()
     result = trainer.train()
@@ -164,31 +177,19 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
 
 
 def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:
-    """`pcn train` with this benchmark's hyperparameters, as a user would type it."""
-    flags = {
-        "env": ENV_ID,
-        "steps": steps,
-        "seed": seed,
-        "eval-every": 0,
-        "max-return": ",".join(str(x) for x in MAX_RETURN),
-        "scaling-factor": ",".join(str(x) for x in SCALING),
-        "noise-strategy": "gaussian",
-        "noise-start": 0.1,
-        "exploration-cutoff": 0,
-        "sample-by": "episode",
-        "front-fraction": 0.0,
-        "settle-rounds": 0,
-        "torch-threads": 1,
-        **{name.replace("_", "-"): value for name, value in HYPER.items()},
-        "action-head": HEAD["action_head"],
-        "out": out,
-    }
-    switches = [
-        "--tanh-output" if HEAD["tanh_output"] else "--no-tanh-output",
-        "--quantize-actions" if HEAD["quantize_actions"] else "--no-quantize-actions",
-    ]
-    pcn = Path(sys.executable).with_name("pcn")
-    return [str(pcn), "train", *[f"--{k}={v}" for k, v in flags.items()], *switches, "--no-store", "--no-progress"]
+    """`pcn train` with this benchmark's configuration (`bench_fields`), as a user would type it."""
+    from agent.cli import FLAG_NAMES
+
+    argv = [str(Path(sys.executable).with_name("pcn")), "train", f"--env={ENV_ID}"]
+    for name, value in bench_fields(steps, seed).items():
+        flag = FLAG_NAMES.get(name, ("--" + name.replace("_", "-"),))[0]
+        if isinstance(value, bool):
+            argv.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, list):
+            argv.append(f"{flag}={','.join(str(x) for x in value)}")
+        elif value is not None:  # a None default is PCNConfig's "derive it", which an unset flag also gives
+            argv.append(f"{flag}={value}")
+    return [*argv, f"--out={out}", "--no-store", "--no-progress"]
 
 
 def timed_process(argv: list[str]) -> tuple[float, float]:
