@@ -15,6 +15,11 @@ the training timed are morl-baselines' whatever the preset gains; `bench_fields`
 4. morl-baselines' PCN with that periodic evaluation and saving patched out, so the training loops
    themselves are compared.
 
+Run `seed` of morl-baselines' PCN seeds numpy's and torch's global generators and the environment's
+action space (`morl_baselines_agent`), so it repeats its run; its own `seed` argument seeds none of them,
+and its warm-up's random actions, drawn from the unseeded action space, made each invocation of one
+seed a different run, whose time, mostly its evaluation of what its buffer holds, varied 1.8x.
+
 Each is repeated `--repeats` times; medians and ratios are printed. Usage:
 
     .venv/bin/python bench/train_throughput.py --steps 30000 --repeats 3
@@ -27,7 +32,7 @@ theirs, ours, ...), so a change in the machine's load falls on both, and each is
 time and by CPU time (the process's own user and system time, which other jobs on a shared machine
 do not inflate):
 
-    .venv/bin/python bench/train_throughput.py --whole-process --steps 100000 --repeats 3
+    .venv/bin/python bench/train_throughput.py --whole-process --steps 100000 --repeats 7 --training-only
 
 `--training-only` adds a third process per run, morl-baselines' PCN with its periodic evaluation and
 saving patched out (4. above), so one run shows how much of the as-shipped ratio is the machine's
@@ -131,13 +136,20 @@ def this_pcn(steps: int, seed: int) -> float:
     return result.steps / elapsed
 
 
-def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
+def morl_baselines_agent(seed: int) -> tuple[Any, Any]:
+    """morl-baselines' PCN as its users build it, on this benchmark's hyperparameters, and its evaluation
+    environment, seeded so that a seed's run repeats: its `seed` argument seeds neither the global
+    generators its noise and sampling draw from nor the action space its warm-up's random actions come
+    from (`env.action_space.sample()`), which without a seed of its own draws from the operating
+    system's entropy, so the same seed gave a different run, and a different time, at every invocation."""
     import mo_gymnasium as mo_gym
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
     import agent  # noqa: F401  (registers the environment)
 
     env, eval_env = mo_gym.make(ENV_ID), mo_gym.make(ENV_ID)
+    env.action_space.seed(seed)
+    eval_env.action_space.seed(seed)
     np.random.seed(seed)  # its continuous noise comes from the global generator
     torch.manual_seed(seed)
     agent_ = PCN(
@@ -151,9 +163,11 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
         seed=seed,
         device="cpu",
     )
-    if training_only:
-        agent_.evaluate = lambda *a, **k: ([], None, None)  # type: ignore[method-assign]
-        agent_.save = lambda *a, **k: None  # type: ignore[method-assign]
+    return agent_, eval_env
+
+
+def train_morl_baselines(agent_: Any, eval_env: Any, steps: int) -> float:
+    """Train a `morl_baselines_agent` for `steps` environment steps; returns the seconds it took."""
     # It prints a line per iteration and writes ./weights/ into the working directory: contain both.
     with tempfile.TemporaryDirectory() as workdir, contextlib.redirect_stdout(io.StringIO()):
         cwd = os.getcwd()
@@ -170,10 +184,18 @@ def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
                 max_return=np.array(MAX_RETURN),
                 max_buffer_size=HYPER["max_buffer_size"],
             )
-            elapsed = time.perf_counter() - start
+            return time.perf_counter() - start
         finally:
             os.chdir(cwd)
-    return agent_.global_step / elapsed
+
+
+def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
+    agent_, eval_env = morl_baselines_agent(seed)
+    if training_only:
+        agent_.evaluate = lambda *a, **k: ([], None, None)
+        agent_.save = lambda *a, **k: None
+    elapsed = train_morl_baselines(agent_, eval_env, steps)
+    return float(agent_.global_step / elapsed)
 
 
 def pcn_train_argv(steps: int, seed: int, out: Path) -> list[str]:

@@ -62,3 +62,19 @@ def test_pcn_train_flags_give_the_in_process_configuration(bench: ModuleType, tm
     in_process = dataclasses.asdict(preset_config(bench.ENV_ID, **bench.bench_fields(1000, 3)))
     assert from_flags == in_process
     assert args.out == tmp_path / "ck" and args.no_store
+
+
+def test_a_seed_of_morl_baselines_pcn_repeats_its_run(bench: ModuleType) -> None:
+    """Its `seed` does not seed the action space its warm-up samples; unseeded, two runs of one seed differ
+    (and take different times, since its evaluation replays what its buffer holds)."""
+    runs = []
+    for seed in (3, 3, 4):
+        agent_, eval_env = bench.morl_baselines_agent(seed)
+        agent_.evaluate = lambda *a, **k: ([], None, None)
+        agent_.save = lambda *a, **k: None
+        bench.train_morl_baselines(agent_, eval_env, 2500)
+        returns = sorted(tuple(float(x) for x in episode[2][0].reward) for episode in agent_.experience_replay)
+        runs.append((agent_.global_step, returns))
+    assert runs[0][0] > 2500 and len(runs[0][1]) >= 20
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]
