@@ -16,13 +16,13 @@ from pathlib import Path
 import moocore
 import numpy as np
 from morl_baselines.common import performance_indicators as pi
-from morl_baselines.common.weights import equally_spaced_weights as _equally_spaced_weights
 
 from agent.buffer import non_dominated_mask
 
 # morl-baselines computes its weights with pymoo's Riesz-energy method: 3.6 s for 4 objectives, paid
 # by every process that evaluates. The common (dim, n) pairs are shipped precomputed; a test checks
-# that they equal what morl-baselines computes.
+# that they equal what morl-baselines computes. Its weights module is imported only for a pair not
+# shipped: importing it imports pymoo's reference directions and scipy, 0.2-0.3 s of every process.
 SHIPPED_WEIGHTS = Path(__file__).parent / "data" / "equally_spaced_weights.json"
 
 
@@ -34,8 +34,11 @@ def _shipped() -> dict[str, list[list[float]]]:
 @lru_cache(maxsize=32)
 def _weights(dim: int, n: int) -> tuple[np.ndarray, ...]:
     table = _shipped().get(f"{dim},{n}")
-    vectors = table if table is not None else _equally_spaced_weights(dim, n)
-    return tuple(np.asarray(w, dtype=np.float64) for w in vectors)
+    if table is None:
+        from morl_baselines.common.weights import equally_spaced_weights as computed
+
+        table = computed(dim, n)
+    return tuple(np.asarray(w, dtype=np.float64) for w in table)
 
 
 def equally_spaced_weights(dim: int, n: int) -> list[np.ndarray]:
