@@ -140,7 +140,7 @@ def _seeded(env: Any, seed: int) -> Any:
     return env
 
 
-def _seeded_envs(env_id: str, seed: int) -> tuple[Any, Any]:
+def seeded_envs(env_id: str, seed: int) -> tuple[Any, Any]:
     """A morl-baselines agent's training environment (seeded) and evaluation environment, with the
     process-wide generators it draws from seeded too."""
     import mo_gymnasium as mo_gym
@@ -270,7 +270,7 @@ def run_morl_pcn(
         "scaling_factor": preset.scaling_factor,
         "max_return": preset.max_return,
     }
-    env, eval_env = _seeded_envs(env_id, seed)
+    env, eval_env = seeded_envs(env_id, seed)
     morl = PCN(
         env,
         scaling_factor=np.array(hyper["scaling_factor"]),
@@ -367,7 +367,7 @@ def run_capql(env_id: str, seed: int, steps: int) -> Result:
 
     from agent.metrics import equally_spaced_weights
 
-    env, eval_env = _seeded_envs(env_id, seed)
+    env, eval_env = seeded_envs(env_id, seed)
     capql = CAPQL(env, log=False, seed=seed, device="cpu", **CAPQL_HYPER)
     low, high = _bounds(eval_env)
     weights = equally_spaced_weights(capql.reward_dim, NUM_EVAL_WEIGHTS)

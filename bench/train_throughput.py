@@ -138,20 +138,16 @@ def this_pcn(steps: int, seed: int) -> float:
 
 def morl_baselines_agent(seed: int) -> tuple[Any, Any]:
     """morl-baselines' PCN as its users build it, on this benchmark's hyperparameters, and its evaluation
-    environment, seeded so that a seed's run repeats: its `seed` argument seeds neither the global
-    generators its noise and sampling draw from nor the action space its warm-up's random actions come
-    from (`env.action_space.sample()`), which without a seed of its own draws from the operating
-    system's entropy, so the same seed gave a different run, and a different time, at every invocation."""
-    import mo_gymnasium as mo_gym
+    environment, seeded as `pcn compare` seeds it (`agent.compare.seeded_envs`) so that a seed's run
+    repeats: its `seed` argument seeds neither the global generators its noise and sampling draw from
+    nor the action space its warm-up's random actions come from (`env.action_space.sample()`), which
+    without a seed of its own draws from the operating system's entropy, so the same seed gave a
+    different run, and a different time, at every invocation."""
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
-    import agent  # noqa: F401  (registers the environment)
+    from agent.compare import seeded_envs
 
-    env, eval_env = mo_gym.make(ENV_ID), mo_gym.make(ENV_ID)
-    env.action_space.seed(seed)
-    eval_env.action_space.seed(seed)
-    np.random.seed(seed)  # its continuous noise comes from the global generator
-    torch.manual_seed(seed)
+    env, eval_env = seeded_envs(ENV_ID, seed)
     agent_ = PCN(
         env,
         scaling_factor=np.array(SCALING),
