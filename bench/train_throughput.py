@@ -15,10 +15,11 @@ the training timed are morl-baselines' whatever the preset gains; `bench_fields`
 4. morl-baselines' PCN with that periodic evaluation and saving patched out, so the training loops
    themselves are compared.
 
-Run `seed` of morl-baselines' PCN seeds numpy's and torch's global generators and the environment's
-action space (`morl_baselines_agent`), so it repeats its run; its own `seed` argument seeds none of them,
-and its warm-up's random actions, drawn from the unseeded action space, made each invocation of one
-seed a different run, whose time, mostly its evaluation of what its buffer holds, varied 1.8x.
+Run `seed` of morl-baselines' PCN is seeded as `pcn compare` seeds it (`morl_baselines_agent`: the
+environment's action space and first reset, Python's, numpy's and torch's global generators), so it
+repeats its run; its own `seed` argument seeds none of them, and its warm-up's random actions, drawn
+from the unseeded action space, made each invocation of one seed a different run, whose time, mostly
+its evaluation of what its buffer holds, varied 1.8x.
 
 Each is repeated `--repeats` times; medians and ratios are printed. Usage:
 
