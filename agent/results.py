@@ -42,10 +42,12 @@ ALGORITHM_LABELS = {
     "pcn-300k-ev10": "pcn-explorer PCN, 300k steps, evaluating every 10,000, a fresh draw every step",
     "pcn-300k-hold16": "pcn-explorer PCN, 300k steps, every 10,000, the draw held 16 steps (a preset of 2026-12-24)",
     "pcn-300k-feedback16": "pcn-explorer PCN, 300k steps, every 10,000, feedback policies 16 steps each (2026-12-24)",
-    "pcn-300k-features": "pcn-explorer PCN, 300k steps, every 10,000, command features and polishing (the preset)",
+    "pcn-300k-features": "pcn-explorer PCN, 300k steps, every 10,000, command features and polishing (2026-12-25)",
+    "pcn-300k-ladder": "pcn-explorer PCN, 300k steps, every 10,000, features, polishing, noise ladder (the preset)",
     "capql-300k": "CAPQL, 300k steps",
-    # the lander preset since 2026-12-25 at the comparison's 100k (the "pcn" lander files are the 2026-12-21 preset's)
-    "pcn-100k-features": "pcn-explorer PCN, command features and polishing (the lander preset now)",
+    # the lander presets since 2026-12-25 at the comparison's 100k (the "pcn" lander files are the 2026-12-21 preset's)
+    "pcn-100k-features": "pcn-explorer PCN, command features and polishing (a lander preset of 2026-12-25)",
+    "pcn-100k-ladder": "pcn-explorer PCN, features, polishing and the noise ladder (the lander preset now)",
     "morl-pcn-300k": "morl-baselines PCN, 300k steps",
     # CAPQL again once every generator it draws from is seeded (2026-12-22): a run that repeats
     "capql-seeded": "CAPQL, every generator seeded (2026-12-22)",
