@@ -137,13 +137,10 @@ def this_pcn(steps: int, seed: int) -> float:
     return result.steps / elapsed
 
 
-def morl_baselines_agent(seed: int) -> tuple[Any, Any]:
+def morl_baselines_agent(seed: int, training_only: bool = False) -> tuple[Any, Any]:
     """morl-baselines' PCN as its users build it, on this benchmark's hyperparameters, and its evaluation
-    environment, seeded as `pcn compare` seeds it (`agent.compare.seeded_envs`) so that a seed's run
-    repeats: its `seed` argument seeds neither the global generators its noise and sampling draw from
-    nor the action space its warm-up's random actions come from (`env.action_space.sample()`), which
-    without a seed of its own draws from the operating system's entropy, so the same seed gave a
-    different run, and a different time, at every invocation."""
+    environment, seeded as `pcn compare` seeds it (`agent.compare.seeded_envs`; why: the module's
+    docstring); with `training_only` its periodic evaluation and saving are patched out."""
     from morl_baselines.multi_policy.pcn.pcn import PCN
 
     from agent.compare import seeded_envs
@@ -160,6 +157,9 @@ def morl_baselines_agent(seed: int) -> tuple[Any, Any]:
         seed=seed,
         device="cpu",
     )
+    if training_only:
+        agent_.evaluate = lambda *a, **k: ([], None, None)
+        agent_.save = lambda *a, **k: None
     return agent_, eval_env
 
 
@@ -187,10 +187,7 @@ def train_morl_baselines(agent_: Any, eval_env: Any, steps: int) -> float:
 
 
 def morl_baselines_pcn(steps: int, seed: int, training_only: bool) -> float:
-    agent_, eval_env = morl_baselines_agent(seed)
-    if training_only:
-        agent_.evaluate = lambda *a, **k: ([], None, None)
-        agent_.save = lambda *a, **k: None
+    agent_, eval_env = morl_baselines_agent(seed, training_only)
     elapsed = train_morl_baselines(agent_, eval_env, steps)
     return float(agent_.global_step / elapsed)
 

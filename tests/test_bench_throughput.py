@@ -8,7 +8,7 @@ preset field leaks into the benchmark again, or if `pcn train`'s flags and the i
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -17,16 +17,10 @@ import pytest
 from agent.cli import build_parser, config_from_args
 from agent.config import PRESETS, PCNConfig, preset_config
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("train_throughput", ROOT / "bench" / "train_throughput.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(bench_script: Callable[[str], ModuleType]) -> ModuleType:
+    return bench_script("train_throughput")
 
 
 def test_the_benchmark_pins_every_preset_field_it_does_not_name_to_the_default(bench: ModuleType) -> None:
@@ -69,9 +63,7 @@ def test_a_seed_of_morl_baselines_pcn_repeats_its_run(bench: ModuleType) -> None
     (and take different times, since its evaluation replays what its buffer holds)."""
     runs = []
     for seed in (3, 3, 4):
-        agent_, eval_env = bench.morl_baselines_agent(seed)
-        agent_.evaluate = lambda *a, **k: ([], None, None)
-        agent_.save = lambda *a, **k: None
+        agent_, eval_env = bench.morl_baselines_agent(seed, training_only=True)
         bench.train_morl_baselines(agent_, eval_env, 2500)
         returns = sorted(tuple(float(x) for x in episode[2][0].reward) for episode in agent_.experience_replay)
         runs.append((agent_.global_step, returns))
