@@ -2,23 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
 from agent.store import RunStore
-
-
-def load_bench():  # type: ignore[no-untyped-def]
-    path = Path(__file__).resolve().parents[2] / "bench" / "run_landings.py"
-    spec = importlib.util.spec_from_file_location("run_landings", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclass looks its module up
-    spec.loader.exec_module(module)
-    return module
 
 
 def point(desired: float, achieved: float) -> dict[str, object]:
@@ -50,9 +40,9 @@ def write_run(folder: Path, landing_at_first: bool) -> None:
 
 
 def test_counts_landing_evaluations_the_kept_front_and_the_evaluations_steps(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], bench_script: Callable[[str], ModuleType]
 ) -> None:
-    bench = load_bench()
+    bench = bench_script("run_landings")
     write_run(tmp_path / "a", landing_at_first=True)
     write_run(tmp_path / "b", landing_at_first=False)
     run = bench.read_run(tmp_path / "a")

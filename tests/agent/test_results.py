@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -86,13 +88,10 @@ def test_the_baselines_endpoint_does_not_load_the_comparison_harness() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
-def test_the_report_draws_one_curve_figure_per_budget_in_distinct_colours(tmp_path: Path) -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("report", Path(__file__).resolve().parents[2] / "bench" / "report.py")
-    assert spec is not None and spec.loader is not None
-    report = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(report)
+def test_the_report_draws_one_curve_figure_per_budget_in_distinct_colours(
+    tmp_path: Path, bench_script: Callable[[str], ModuleType]
+) -> None:
+    report = bench_script("report")
     env = "mo-lunar-lander-continuous-deterministic-v0"
     for algorithm, budget, seed in [("pcn", 100_000, 0), ("capql", 100_000, 0), ("pcn-300k", 300_000, 0)]:
         point = {"achieved_return": [-100.0, 50.0, -3.0, -1.0], "length": 80}
@@ -113,7 +112,7 @@ def test_the_report_draws_one_curve_figure_per_budget_in_distinct_colours(tmp_pa
     out = tmp_path / "out"
     out.mkdir()
     subprocess.run(
-        [sys.executable, spec.origin, "--data", str(tmp_path / "data"), "--out", str(out)],
+        [sys.executable, report.__file__, "--data", str(tmp_path / "data"), "--out", str(out)],
         check=True,
         timeout=120,
         capture_output=True,
